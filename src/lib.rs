@@ -1,0 +1,6 @@
+//! AsyncShield: the edge adapter between a cloud Vision-Language-Action model and a robot chassis.
+//!
+//! This facade re-exports the workspace crates so examples, benches and integration tests share one
+//! vocabulary. Start with [`core`] (pose buffer, re-projection, observation, policy, controllers).
+
+pub use asyncshield_core as core;
