@@ -1,0 +1,6 @@
+//! AsyncShield simulator: a 10 m × 10 m parry2d world with static and dynamic obstacles, a 2-D LiDAR that
+//! emits ROS LaserScan geometry, randomised chassis dynamics, a VLA emulator and deterministic episodes.
+//!
+//! Everything is a deterministic function of explicit seeds; each random source draws from its own
+//! `rand_chacha` stream so one consumer's draws never shift another's.
+#![forbid(unsafe_code)]
