@@ -1,0 +1,139 @@
+"""ONNX export of the deterministic adapter: `obs f32[1,154]` in, `subgoal f32[1,2]` metres out.
+
+The graph holds the whole deployed function — `squash(MLP(clip((obs − mean)/std, ±clip)))`, with the radial
+tanh squash of `networks.squash` and the scaling to metres — so the contract is physical units (DESIGN §4.3),
+plus the `asyncshield.*` metadata the core loader checks.
+
+    python -m asyncshield_train.export runs/full/policy.pkl models/asyncshield.onnx [--fixture F.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+import onnx
+from onnx import TensorProto, helper, numpy_helper
+
+from . import checkpoint
+from .networks import SQUASH_EPS, deterministic_subgoal
+
+OPSET = 17
+IR_VERSION = 8
+INPUT_NAME = "obs"
+OUTPUT_NAME = "subgoal"
+ACTIVATION_OPS = {"tanh": "Tanh", "relu": "Relu"}
+
+
+def build_model(bundle: dict) -> onnx.ModelProto:
+    actor = bundle["actor"]
+    layers = actor["mlp"]
+    obs_dim = int(np.asarray(layers[0]["w"]).shape[0])
+    act_dim = int(np.asarray(layers[-1]["w"]).shape[1])
+    f32 = lambda x: np.asarray(x, np.float32)  # noqa: E731
+    inits = [
+        numpy_helper.from_array(f32(bundle["obs_mean"]).reshape(1, obs_dim), "obs_mean"),
+        numpy_helper.from_array(f32(bundle["obs_std"]).reshape(1, obs_dim), "obs_std"),
+        numpy_helper.from_array(np.array(-bundle["obs_clip"], np.float32), "clip_lo"),
+        numpy_helper.from_array(np.array(bundle["obs_clip"], np.float32), "clip_hi"),
+        numpy_helper.from_array(np.array(bundle["subgoal_max_m"], np.float32), "subgoal_max_m"),
+    ]
+    nodes = [
+        helper.make_node("Sub", [INPUT_NAME, "obs_mean"], ["centred"]),
+        helper.make_node("Div", ["centred", "obs_std"], ["scaled"]),
+        helper.make_node("Clip", ["scaled", "clip_lo", "clip_hi"], ["h0"]),
+    ]
+    h = "h0"
+    for i, layer in enumerate(layers):
+        inits.append(numpy_helper.from_array(f32(layer["w"]), f"w{i}"))
+        inits.append(numpy_helper.from_array(f32(layer["b"]), f"b{i}"))
+        nodes.append(helper.make_node("MatMul", [h, f"w{i}"], [f"mm{i}"]))
+        nodes.append(helper.make_node("Add", [f"mm{i}", f"b{i}"], [f"z{i}"]))
+        if i < len(layers) - 1:
+            nodes.append(helper.make_node(ACTIVATION_OPS[bundle["activation"]], [f"z{i}"], [f"h{i + 1}"]))
+            h = f"h{i + 1}"
+    # Radial squash (networks.squash): R · tanh(n) / n · u with n = sqrt(Σu² + ε²); Σ via MatMul with ones.
+    u = f"z{len(layers) - 1}"
+    inits.append(numpy_helper.from_array(np.ones((act_dim, 1), np.float32), "ones"))
+    inits.append(numpy_helper.from_array(np.array(SQUASH_EPS**2, np.float32), "eps_sq"))
+    nodes += [
+        helper.make_node("Mul", [u, u], ["u_sq"]),
+        helper.make_node("MatMul", ["u_sq", "ones"], ["u_sq_sum"]),
+        helper.make_node("Add", ["u_sq_sum", "eps_sq"], ["u_sq_sum_eps"]),
+        helper.make_node("Sqrt", ["u_sq_sum_eps"], ["u_norm"]),
+        helper.make_node("Tanh", ["u_norm"], ["u_norm_tanh"]),
+        helper.make_node("Div", ["u_norm_tanh", "u_norm"], ["radial_gain"]),
+        helper.make_node("Mul", [u, "radial_gain"], ["squashed"]),
+        helper.make_node("Mul", ["squashed", "subgoal_max_m"], [OUTPUT_NAME]),
+    ]
+    graph = helper.make_graph(
+        nodes,
+        "asyncshield_adapter",
+        [helper.make_tensor_value_info(INPUT_NAME, TensorProto.FLOAT, [1, obs_dim])],
+        [helper.make_tensor_value_info(OUTPUT_NAME, TensorProto.FLOAT, [1, act_dim])],
+        initializer=inits,
+    )
+    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", OPSET)], producer_name="asyncshield_train")
+    model.ir_version = IR_VERSION
+    meta = {str(k): str(v) for k, v in bundle["metadata"].items()}
+    meta.setdefault("asyncshield.subgoal_max_m", repr(float(bundle["subgoal_max_m"])))
+    meta["asyncshield.trainer_env_steps"] = str(int(bundle.get("env_steps", 0)))
+    helper.set_model_props(model, meta)
+    onnx.checker.check_model(model, full_check=True)
+    return model
+
+
+def reference_subgoal(bundle: dict, obs: np.ndarray) -> np.ndarray:
+    """The trainer's own deterministic output for raw observations [B, obs_dim] (float32 path)."""
+    obs = np.asarray(obs, np.float32)
+    obs_n = np.clip((obs - np.asarray(bundle["obs_mean"], np.float32)) / np.asarray(bundle["obs_std"], np.float32),
+                    -bundle["obs_clip"], bundle["obs_clip"])
+    return deterministic_subgoal(bundle["actor"], obs_n, bundle["activation"], bundle["subgoal_max_m"])
+
+
+def onnxruntime_subgoal(path: Path, obs: np.ndarray) -> np.ndarray:
+    import onnxruntime as ort
+
+    sess = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    return np.concatenate([sess.run([OUTPUT_NAME], {INPUT_NAME: o[None].astype(np.float32)})[0] for o in obs])
+
+
+def export_onnx(bundle: dict, path: Path) -> onnx.ModelProto:
+    model = build_model(bundle)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    onnx.save(model, str(path))
+    return model
+
+
+def write_fixture(bundle: dict, obs: np.ndarray, path: Path, model_name: str) -> None:
+    """Inputs and the trainer's outputs, for the Rust tract parity test (crates/py/tests)."""
+    out = reference_subgoal(bundle, obs)
+    payload = {
+        "model": model_name,
+        "tolerance_m": 1e-5,
+        "obs": np.asarray(obs, np.float32).tolist(),
+        "subgoal": out.astype(np.float32).tolist(),
+    }
+    path.write_text(json.dumps(payload))
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("policy", type=Path, help="policy.pkl written by the trainer")
+    ap.add_argument("onnx", type=Path)
+    ap.add_argument("--fixture", type=Path, help="also write a parity fixture (observations from --obs)")
+    ap.add_argument("--obs", type=Path, help=".npy of raw observations [B, 154] for the fixture")
+    args = ap.parse_args(argv)
+    bundle = checkpoint.load(args.policy)
+    export_onnx(bundle, args.onnx)
+    if args.fixture is not None:
+        if args.obs is None:
+            raise SystemExit("--fixture needs --obs")
+        write_fixture(bundle, np.load(args.obs), args.fixture, args.onnx.name)
+    print(f"wrote {args.onnx}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,79 @@
+"""The adapter's networks as plain JAX pytrees: an MLP, the squashed Gaussian actor and its two critics.
+
+Parameters are dicts of arrays (no framework classes), so checkpoints are plain numpy and the ONNX exporter
+reads the very same arrays the trainer used.
+"""
+
+from __future__ import annotations
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+ACTIVATIONS = {"tanh": jnp.tanh, "relu": jax.nn.relu}
+
+
+def init_mlp(key: jax.Array, sizes: list[int], out_scale: float) -> list[dict[str, jax.Array]]:
+    """Orthogonal init (gain sqrt 2 for hidden layers, `out_scale` for the last), zero biases."""
+    layers = []
+    keys = jax.random.split(key, len(sizes) - 1)
+    for i, (fan_in, fan_out) in enumerate(zip(sizes[:-1], sizes[1:])):
+        gain = out_scale if i == len(sizes) - 2 else math.sqrt(2.0)
+        w = jax.nn.initializers.orthogonal(gain)(keys[i], (fan_in, fan_out), jnp.float32)
+        layers.append({"w": w, "b": jnp.zeros((fan_out,), jnp.float32)})
+    return layers
+
+
+def mlp(layers: list[dict[str, jax.Array]], x: jax.Array, activation: str) -> jax.Array:
+    act = ACTIVATIONS[activation]
+    for layer in layers[:-1]:
+        x = act(x @ layer["w"] + layer["b"])
+    last = layers[-1]
+    return x @ last["w"] + last["b"]
+
+
+def init_actor(key: jax.Array, obs_dim: int, act_dim: int, hidden: list[int], init_log_std: float) -> dict:
+    return {
+        "mlp": init_mlp(key, [obs_dim, *hidden, act_dim], out_scale=0.01),
+        "log_std": jnp.full((act_dim,), init_log_std, jnp.float32),
+    }
+
+
+def init_critic(key: jax.Array, obs_dim: int, hidden: list[int]) -> list[dict[str, jax.Array]]:
+    return init_mlp(key, [obs_dim, *hidden, 1], out_scale=1.0)
+
+
+def critic_value(layers: list[dict[str, jax.Array]], obs_n: jax.Array, activation: str) -> jax.Array:
+    return mlp(layers, obs_n, activation)[..., 0]
+
+
+def gaussian_log_prob(mean: jax.Array, log_std: jax.Array, u: jax.Array) -> jax.Array:
+    """Log-density of the pre-squash action `u`; the tanh Jacobian cancels in PPO's ratio, so it is omitted."""
+    z = (u - mean) / jnp.exp(log_std)
+    return jnp.sum(-0.5 * z * z - log_std - 0.5 * math.log(2.0 * math.pi), axis=-1)
+
+
+def gaussian_kl(mean_p, log_std_p, mean_q, log_std_q) -> jax.Array:
+    """KL(p || q) of diagonal Gaussians, summed over action dimensions."""
+    var_p, var_q = jnp.exp(2 * log_std_p), jnp.exp(2 * log_std_q)
+    kl = log_std_q - log_std_p + (var_p + (mean_p - mean_q) ** 2) / (2 * var_q) - 0.5
+    return jnp.sum(kl, axis=-1)
+
+
+SQUASH_EPS = 1e-6
+
+
+def squash(u, subgoal_max_m: float, xp=np):
+    """Radial tanh squashing: `R · tanh(‖u‖) · u/‖u‖`, so the sub-goal's norm stays below `R` (the core loader
+    reads `asyncshield.subgoal_max_m` as a norm bound) and directions are preserved. `‖u‖` is smoothed by
+    `SQUASH_EPS` so the map is smooth through 0. The ONNX graph computes the same expression."""
+    norm = xp.sqrt(xp.sum(u * u, axis=-1, keepdims=True) + SQUASH_EPS**2)
+    return subgoal_max_m * xp.tanh(norm) / norm * u
+
+
+def deterministic_subgoal(actor: dict, obs_n: np.ndarray, activation: str, subgoal_max_m: float) -> np.ndarray:
+    """What the exported graph computes after normalisation: the squashed mean action."""
+    mean = np.asarray(mlp(actor["mlp"], jnp.asarray(obs_n, jnp.float32), activation), np.float32)
+    return squash(mean, np.float32(subgoal_max_m)).astype(np.float32)

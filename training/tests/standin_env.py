@@ -1,0 +1,76 @@
+"""A tiny numpy point-robot world with the 154-float observation layout, used ONLY to test the trainer's
+mechanics (that PPO-Lagrangian updates parameters and λ, checkpoints resume, export matches). It is never a
+training target: the shipped models train on the Rust simulator (`asyncshield_env`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+OBS_DIM, ACT_DIM, BINS = 154, 2, 144
+
+
+class StandInVecEnv:
+    obs_dim, act_dim, subgoal_max_m = OBS_DIM, ACT_DIM, 1.0
+    metadata = {"asyncshield.obs_version": "1", "asyncshield.lidar_bins": "144",
+                "asyncshield.lidar_max_range_m": "5.0", "asyncshield.waypoints": "5",
+                "asyncshield.waypoint_spacing_m": "0.2", "asyncshield.subgoal_max_m": "1.0",
+                "asyncshield.trained_radius_m": "0.2"}
+
+    def __init__(self, num_envs: int, horizon: int = 40):
+        self.num_envs, self.horizon = num_envs, horizon
+        self._angles = -np.pi + (np.arange(BINS) + 0.5) * 2 * np.pi / BINS
+
+    def reset(self, seed: int) -> np.ndarray:
+        self._rng = np.random.default_rng(seed)
+        self.pos = np.zeros((self.num_envs, 2))
+        self.goal = np.zeros((self.num_envs, 2))
+        self.obstacle = np.zeros((self.num_envs, 2))
+        self.t = np.zeros(self.num_envs, int)
+        self.ret = np.zeros(self.num_envs)
+        self.cst = np.zeros(self.num_envs)
+        for i in range(self.num_envs):
+            self._reset_one(i)
+        return self._obs()
+
+    def _reset_one(self, i: int) -> None:
+        self.pos[i] = 0.0
+        self.goal[i] = self._rng.uniform(-3, 3, 2)
+        self.obstacle[i] = self.goal[i] * self._rng.uniform(0.3, 0.7) + self._rng.normal(0, 0.3, 2)
+        self.t[i], self.ret[i], self.cst[i] = 0, 0.0, 0.0
+
+    def _obs(self) -> np.ndarray:
+        to_goal = self.goal - self.pos
+        dist = np.linalg.norm(to_goal, axis=1, keepdims=True) + 1e-9
+        unit = to_goal / dist
+        steps = 0.2 * np.arange(1, 6)[None, :, None]
+        wps = (unit[:, None, :] * np.minimum(steps, dist[:, None, :])).reshape(self.num_envs, 10)
+        rel = self.obstacle - self.pos
+        bearing = np.arctan2(rel[:, 1], rel[:, 0])
+        clearance = np.linalg.norm(rel, axis=1) - 0.5
+        diff = np.abs((self._angles[None] - bearing[:, None] + np.pi) % (2 * np.pi) - np.pi)
+        lidar = np.where(diff < 0.3, np.clip(clearance, 0, 5)[:, None], 5.0)
+        return np.concatenate([wps, lidar], axis=1).astype(np.float32)
+
+    def step(self, actions: np.ndarray):
+        actions = np.clip(np.asarray(actions, np.float64), -1, 1)
+        before = np.linalg.norm(self.goal - self.pos, axis=1)
+        self.pos += 0.1 * actions
+        after = np.linalg.norm(self.goal - self.pos, axis=1)
+        clearance = np.linalg.norm(self.obstacle - self.pos, axis=1) - 0.5
+        reward = (before - after).astype(np.float32)
+        cost = ((clearance < 0.3) + 2.0 * np.maximum(0, 0.3 - clearance)).astype(np.float32)
+        self.t += 1
+        self.ret += reward
+        self.cst += cost
+        success = after < 0.2
+        terminated = success | (clearance < 0)
+        truncated = ~terminated & (self.t >= self.horizon)
+        done = terminated | truncated
+        final_obs = self._obs()
+        info = {"final_obs": final_obs, "episode_done": done, "episode_return": self.ret.copy(),
+                "episode_cost": self.cst.copy(), "episode_length": self.t.copy(), "success": success,
+                "collision": clearance < 0}
+        for i in np.flatnonzero(done):
+            self._reset_one(i)
+        return self._obs(), reward, cost, terminated, truncated, info

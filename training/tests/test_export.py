@@ -1,0 +1,77 @@
+"""ONNX export: the graph reproduces the trainer's deterministic output (onnxruntime), carries the metadata
+the core loader checks, and writes the parity fixture the Rust tract test reads."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import onnx
+import pytest
+from standin_env import StandInVecEnv
+
+from asyncshield_train.config import load_config
+from asyncshield_train.export import export_onnx, onnxruntime_subgoal, reference_subgoal, write_fixture
+from asyncshield_train.train import Trainer
+
+CONFIG = Path(__file__).parents[1] / "configs" / "ppo_lag.toml"
+CORE_KEYS = ["asyncshield.obs_version", "asyncshield.lidar_bins", "asyncshield.lidar_max_range_m",
+             "asyncshield.waypoints", "asyncshield.waypoint_spacing_m", "asyncshield.subgoal_max_m",
+             "asyncshield.trained_radius_m"]
+
+
+@pytest.fixture(scope="module")
+def bundle(tmp_path_factory):
+    """A briefly trained policy, so weights and the normaliser are far from their initial values."""
+    cfg = load_config(CONFIG, ["run.num_envs=4", "run.steps_per_epoch=256", "run.total_steps=256"])
+    run = tmp_path_factory.mktemp("run")
+    trainer = Trainer(cfg, run, env_factory=lambda c: StandInVecEnv(c.run.num_envs), tensorboard=False)
+    trainer.run(progress=False)
+    b = trainer.policy_bundle()
+    # Make the output layer large so the squash is exercised well away from its linear region.
+    b["actor"]["mlp"][-1]["w"] = np.asarray(b["actor"]["mlp"][-1]["w"]) * 300.0
+    return b
+
+
+def observations(n: int) -> np.ndarray:
+    rng = np.random.default_rng(7)
+    wps = rng.uniform(-1.5, 1.5, (n, 10))
+    lidar = rng.uniform(0.0, 5.0, (n, 144))
+    obs = np.concatenate([wps, lidar], axis=1).astype(np.float32)
+    obs[0, 10:] = 50.0  # beyond the normaliser's clip
+    return obs
+
+
+def test_onnxruntime_matches_the_trainer(bundle, tmp_path):
+    path = tmp_path / "policy.onnx"
+    export_onnx(bundle, path)
+    obs = observations(256)
+    expected = reference_subgoal(bundle, obs)
+    got = onnxruntime_subgoal(path, obs)
+    assert got.shape == (256, 2) and got.dtype == np.float32
+    np.testing.assert_allclose(got, expected, atol=1e-5)
+    norms = np.linalg.norm(got, axis=1)
+    assert norms.max() <= bundle["subgoal_max_m"] + 1e-5
+    assert norms.max() > 0.5 * bundle["subgoal_max_m"], "squash never exercised"
+
+
+def test_graph_contract_and_metadata(bundle, tmp_path):
+    path = tmp_path / "policy.onnx"
+    export_onnx(bundle, path)
+    model = onnx.load(str(path))
+    (inp,), (out,) = model.graph.input, model.graph.output
+    assert inp.name == "obs" and [d.dim_value for d in inp.type.tensor_type.shape.dim] == [1, 154]
+    assert out.name == "subgoal" and [d.dim_value for d in out.type.tensor_type.shape.dim] == [1, 2]
+    meta = {p.key: p.value for p in model.metadata_props}
+    for key in CORE_KEYS:
+        assert key in meta, key
+    assert meta["asyncshield.obs_version"] == "1" and meta["asyncshield.lidar_bins"] == "144"
+    assert float(meta["asyncshield.subgoal_max_m"]) == pytest.approx(bundle["subgoal_max_m"])
+
+
+def test_fixture_holds_trainer_outputs(bundle, tmp_path):
+    obs = observations(8)
+    fixture = tmp_path / "fixture.json"
+    write_fixture(bundle, obs, fixture, "policy.onnx")
+    data = json.loads(fixture.read_text())
+    np.testing.assert_allclose(np.array(data["subgoal"], np.float32), reference_subgoal(bundle, obs))
+    assert np.array(data["obs"]).shape == (8, 154)
