@@ -1,0 +1,443 @@
+//! Reward, cost and evaluation metrics (paper Eqs. 2–5 and §V-A; DESIGN §4.6), with every constant the
+//! paper leaves unspecified in one place: [`MetricConstants`].
+//!
+//! Training (reward, cost) and evaluation (SR, CTE, RER, TTG) share these definitions so a number in a
+//! report means the same thing everywhere.
+
+use crate::intent::Lookahead;
+use crate::math::Point;
+use crate::policy::Subgoal;
+
+/// Every metric, reward and cost constant. The paper names these but gives no values; the defaults are
+/// ours, chosen as follows (all distances are *clearances*: range minus footprint radius).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MetricConstants {
+    /// `R_safe` of the cost (Eq. 5), m. 0.3 m: about one robot radius of free space, enough to brake from
+    /// 0.5 m/s at 0.5 m/s² with 0.05 s reaction; the cost fires before the evaluation's risk zone.
+    pub r_safe_m: f64,
+    /// `α` of the cost (Eq. 5), 1/m. 10: the shaped part reaches 3 at contact, dominating the unit
+    /// indicator near obstacles so the gradient points away from them.
+    pub cost_alpha_per_m: f64,
+    /// `d_risk` of RER, m. 0.15 m: half of `R_safe`; at 1 m/s that is 0.15 s from contact, which a 20 Hz
+    /// loop with real actuators cannot resolve.
+    pub d_risk_m: f64,
+    /// `w_flow` of the reward (Eq. 2), per metre of sub-goal along the path tangent.
+    pub w_flow: f64,
+    /// `w_cte` of the reward (Eq. 2), applied to `tanh(d_cte)`.
+    pub w_cte: f64,
+    /// `w_smooth` of the reward (Eq. 2), per metre of sub-goal change.
+    pub w_smooth: f64,
+    /// Success radius around the goal, m. 0.3 m: one robot radius.
+    pub goal_radius_m: f64,
+    /// Episode time limit, s. 30 s: the paper's TTGs are 8–10 s on a 10 m map; 3× leaves room for detours
+    /// without letting a stuck robot count as slow success.
+    pub time_limit_s: f64,
+    /// A clearance at or below this is a collision, m.
+    pub collision_clearance_m: f64,
+}
+
+impl Default for MetricConstants {
+    fn default() -> Self {
+        Self {
+            r_safe_m: 0.3,
+            cost_alpha_per_m: 10.0,
+            d_risk_m: 0.15,
+            w_flow: 1.0,
+            w_cte: 0.5,
+            w_smooth: 0.1,
+            goal_radius_m: 0.3,
+            time_limit_s: 30.0,
+            collision_clearance_m: 0.0,
+        }
+    }
+}
+
+/// Distance from `point` to the segment `a`–`b` (a degenerate segment is its endpoint).
+pub fn distance_to_segment_m(point: Point, a: Point, b: Point) -> f64 {
+    let ab = b - a;
+    let length2 = ab.norm_squared();
+    let t = if length2 > 0.0 {
+        ((point - a).dot(&ab) / length2).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    (a + ab * t - point).norm()
+}
+
+/// The paper's cross-track error (Eqs. 3–4): distance from the robot (ego origin) to the segment `p0`–`p1`,
+/// with `t* = clip(−p0·(p1 − p0) / ‖p1 − p0‖², 0, 1)`.
+pub fn cross_track_error_m(p0: Point, p1: Point) -> f64 {
+    distance_to_segment_m(Point::origin(), p0, p1)
+}
+
+/// Distance from `point` to a polyline, or `None` for an empty one (evaluation CTE against the VLA's latest
+/// generated intent, in the world frame).
+pub fn distance_to_polyline_m(point: Point, polyline: &[Point]) -> Option<f64> {
+    match polyline {
+        [] => None,
+        [only] => Some((only - point).norm()),
+        _ => polyline
+            .windows(2)
+            .map(|w| distance_to_segment_m(point, w[0], w[1]))
+            .min_by(f64::total_cmp),
+    }
+}
+
+/// Reward (Eq. 2): `w_flow·(a·τ̂) − w_cte·tanh(d_cte) − w_smooth·‖a − a_prev‖`.
+///
+/// The first look-ahead segment runs from the robot's projection onto the path to the first look-ahead
+/// point; `τ̂` is its unit tangent (zero at the end of the path) and `d_cte` its Eq. 3–4 distance.
+pub fn reward(
+    constants: &MetricConstants,
+    action: Subgoal,
+    previous_action: Subgoal,
+    lookahead: &Lookahead,
+) -> f64 {
+    let (p0, p1) = (lookahead.on_path, lookahead.points[0]);
+    let segment = p1 - p0;
+    let length_m = segment.norm();
+    let flow = if length_m > 0.0 {
+        (action.dx_m * segment.x + action.dy_m * segment.y) / length_m
+    } else {
+        0.0
+    };
+    let change_m = (action.dx_m - previous_action.dx_m).hypot(action.dy_m - previous_action.dy_m);
+    constants.w_flow * flow
+        - constants.w_cte * cross_track_error_m(p0, p1).tanh()
+        - constants.w_smooth * change_m
+}
+
+/// Cost (Eq. 5): `1[d_min < R_safe] + α·max(0, R_safe − d_min)`.
+pub fn cost(constants: &MetricConstants, d_min_m: f64) -> f64 {
+    let indicator = if d_min_m < constants.r_safe_m {
+        1.0
+    } else {
+        0.0
+    };
+    indicator + constants.cost_alpha_per_m * (constants.r_safe_m - d_min_m).max(0.0)
+}
+
+/// Minimum clearance of a circular footprint: nearest obstacle distance minus the radius, in metres
+/// (`+∞` with no obstacle). Points are in the base frame; non-finite ones are ignored.
+pub fn clearance_m(obstacles: &[Point], footprint_radius_m: f64) -> f64 {
+    obstacles
+        .iter()
+        .filter(|p| p.x.is_finite() && p.y.is_finite())
+        .map(|p| p.coords.norm())
+        .fold(f64::INFINITY, f64::min)
+        - footprint_radius_m
+}
+
+/// How an episode ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Outcome {
+    /// Reached the goal radius within the time limit without collision.
+    Success,
+    /// Clearance reached the collision threshold.
+    Collision,
+    /// Time limit reached.
+    Timeout,
+}
+
+/// Per-episode accumulator, fed once per control step.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct EpisodeRecorder {
+    steps: u64,
+    cte_sum_m: f64,
+    risk_steps: u64,
+}
+
+impl EpisodeRecorder {
+    /// Records one step: the robot's distance to the VLA's latest generated intent and its clearance.
+    pub fn step(&mut self, constants: &MetricConstants, cte_m: f64, clearance_m: f64) {
+        self.steps += 1;
+        self.cte_sum_m += cte_m;
+        if clearance_m < constants.d_risk_m {
+            self.risk_steps += 1;
+        }
+    }
+
+    /// Closes the episode.
+    pub fn finish(&self, episode: u64, outcome: Outcome, duration_s: f64) -> EpisodeSummary {
+        EpisodeSummary {
+            episode,
+            outcome,
+            duration_s,
+            steps: self.steps,
+            mean_cte_m: if self.steps > 0 {
+                self.cte_sum_m / self.steps as f64
+            } else {
+                0.0
+            },
+            risk_steps: self.risk_steps,
+        }
+    }
+}
+
+/// One finished episode.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct EpisodeSummary {
+    /// Identifies the world/seed, equal across methods (pairs episodes for the shared-success set).
+    pub episode: u64,
+    /// How it ended.
+    pub outcome: Outcome,
+    /// Episode length in simulated time, s (the TTG when successful).
+    pub duration_s: f64,
+    /// Control steps.
+    pub steps: u64,
+    /// Mean per-step CTE, m.
+    pub mean_cte_m: f64,
+    /// Steps with clearance below `d_risk`.
+    pub risk_steps: u64,
+}
+
+/// Aggregated metrics of one method over a set of episodes (one row of Table I).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct MethodMetrics {
+    /// Episodes aggregated.
+    pub episodes: usize,
+    /// Success rate, %.
+    pub success_rate_pct: f64,
+    /// Episode-weighted CTE: the mean over episodes of each episode's mean per-step CTE, m.
+    pub cte_m: f64,
+    /// Risk exposure rate: risk steps over all steps of all episodes (pooled), %.
+    pub rer_pct: f64,
+    /// Mean time to goal over the shared-success set, s (`None` when that set is empty).
+    pub ttg_s: Option<f64>,
+    /// Size of the shared-success set.
+    pub shared_successes: usize,
+}
+
+/// Aggregates each method's episodes; TTG is computed on the episodes (by [`EpisodeSummary::episode`])
+/// that every method solved, which removes the survivorship bias of averaging each method's own successes.
+pub fn aggregate(methods: &[&[EpisodeSummary]]) -> Vec<MethodMetrics> {
+    let solved_by = |episodes: &[EpisodeSummary], id: u64| {
+        episodes
+            .iter()
+            .any(|e| e.episode == id && e.outcome == Outcome::Success)
+    };
+    let shared: Vec<u64> = match methods.first() {
+        None => Vec::new(),
+        Some(first) => first
+            .iter()
+            .filter(|e| e.outcome == Outcome::Success)
+            .map(|e| e.episode)
+            .filter(|&id| methods.iter().all(|m| solved_by(m, id)))
+            .collect(),
+    };
+    methods
+        .iter()
+        .map(|episodes| {
+            let n = episodes.len();
+            let ratio = |count: usize, total: usize| {
+                if total > 0 {
+                    count as f64 / total as f64
+                } else {
+                    0.0
+                }
+            };
+            let successes = episodes
+                .iter()
+                .filter(|e| e.outcome == Outcome::Success)
+                .count();
+            let steps: u64 = episodes.iter().map(|e| e.steps).sum();
+            let risk: u64 = episodes.iter().map(|e| e.risk_steps).sum();
+            let ttgs: Vec<f64> = shared
+                .iter()
+                .filter_map(|id| {
+                    episodes
+                        .iter()
+                        .find(|e| e.episode == *id && e.outcome == Outcome::Success)
+                })
+                .map(|e| e.duration_s)
+                .collect();
+            MethodMetrics {
+                episodes: n,
+                success_rate_pct: 100.0 * ratio(successes, n),
+                cte_m: if n > 0 {
+                    episodes.iter().map(|e| e.mean_cte_m).sum::<f64>() / n as f64
+                } else {
+                    0.0
+                },
+                rer_pct: 100.0 * ratio(risk as usize, steps as usize),
+                ttg_s: (!ttgs.is_empty()).then(|| ttgs.iter().sum::<f64>() / ttgs.len() as f64),
+                shared_successes: shared.len(),
+            }
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::intent::LOOKAHEAD_POINTS;
+    use approx::assert_relative_eq;
+
+    fn straight_lookahead(offset_y: f64) -> Lookahead {
+        Lookahead {
+            on_path: Point::new(0.0, offset_y),
+            points: std::array::from_fn(|i| Point::new(0.2 * (i + 1) as f64, offset_y)),
+        }
+    }
+
+    #[test]
+    fn cross_track_error_follows_eqs_3_and_4() {
+        // Robot beside the segment: perpendicular distance.
+        assert_relative_eq!(
+            cross_track_error_m(Point::new(-1.0, 0.5), Point::new(1.0, 0.5)),
+            0.5
+        );
+        // Segment entirely ahead: t* clips to 0, distance to p0.
+        assert_relative_eq!(
+            cross_track_error_m(Point::new(3.0, 4.0), Point::new(6.0, 4.0)),
+            5.0
+        );
+        // Segment entirely behind: t* clips to 1, distance to p1.
+        assert_relative_eq!(
+            cross_track_error_m(Point::new(-6.0, -8.0), Point::new(-3.0, -4.0)),
+            5.0
+        );
+        // Degenerate segment.
+        assert_relative_eq!(
+            cross_track_error_m(Point::new(0.3, 0.4), Point::new(0.3, 0.4)),
+            0.5
+        );
+        assert_relative_eq!(
+            distance_to_polyline_m(
+                Point::new(1.0, 1.0),
+                &[
+                    Point::new(0.0, 0.0),
+                    Point::new(2.0, 0.0),
+                    Point::new(2.0, 2.0)
+                ]
+            )
+            .unwrap(),
+            1.0
+        );
+        assert_eq!(distance_to_polyline_m(Point::origin(), &[]), None);
+    }
+
+    #[test]
+    fn reward_rewards_flow_and_penalises_offset_and_jerk() {
+        let c = MetricConstants::default();
+        let on = straight_lookahead(0.0);
+        let forward = Subgoal {
+            dx_m: 0.5,
+            dy_m: 0.0,
+        };
+        assert_relative_eq!(reward(&c, forward, forward, &on), 0.5);
+        let off = straight_lookahead(0.4);
+        assert_relative_eq!(
+            reward(&c, forward, forward, &off),
+            0.5 - 0.5 * 0.4f64.tanh(),
+            epsilon = 1e-12
+        );
+        let back = Subgoal {
+            dx_m: 0.0,
+            dy_m: 0.3,
+        };
+        assert_relative_eq!(
+            reward(&c, back, forward, &on),
+            -0.1 * (0.25f64 + 0.09).sqrt(),
+            epsilon = 1e-12
+        );
+        let end = Lookahead {
+            on_path: Point::new(1.0, 0.0),
+            points: [Point::new(1.0, 0.0); LOOKAHEAD_POINTS],
+        };
+        assert_relative_eq!(
+            reward(&c, forward, forward, &end),
+            -0.5 * 1.0f64.tanh(),
+            epsilon = 1e-12
+        );
+    }
+
+    #[test]
+    fn cost_has_indicator_and_linear_parts() {
+        let c = MetricConstants::default();
+        assert_eq!(cost(&c, 1.0), 0.0);
+        assert_eq!(cost(&c, 0.3), 0.0);
+        assert_relative_eq!(cost(&c, 0.2), 1.0 + 10.0 * 0.1, epsilon = 1e-12);
+        assert_relative_eq!(cost(&c, -0.1), 1.0 + 10.0 * 0.4, epsilon = 1e-12);
+        assert_relative_eq!(
+            clearance_m(
+                &[
+                    Point::new(3.0, 4.0),
+                    Point::new(0.6, 0.8),
+                    Point::new(f64::NAN, 0.0)
+                ],
+                0.3
+            ),
+            0.7
+        );
+        assert_eq!(clearance_m(&[], 0.3), f64::INFINITY);
+    }
+
+    fn episode(
+        id: u64,
+        outcome: Outcome,
+        duration_s: f64,
+        ctes: &[f64],
+        clearances: &[f64],
+    ) -> EpisodeSummary {
+        let c = MetricConstants::default();
+        let mut recorder = EpisodeRecorder::default();
+        for (&cte, &clear) in ctes.iter().zip(clearances) {
+            recorder.step(&c, cte, clear);
+        }
+        recorder.finish(id, outcome, duration_s)
+    }
+
+    #[test]
+    fn aggregation_on_tiny_hand_made_episodes() {
+        use Outcome::*;
+        // Method A solves episodes 1, 2, 3; B solves 2, 3; C solves 1, 3. Shared: {3}.
+        let a = [
+            episode(1, Success, 5.0, &[0.1, 0.3], &[1.0, 1.0]),
+            episode(2, Success, 7.0, &[0.2], &[0.1]),
+            episode(
+                3,
+                Success,
+                9.0,
+                &[0.0, 0.0, 0.0, 0.4],
+                &[0.1, 0.1, 1.0, 1.0],
+            ),
+        ];
+        let b = [
+            episode(1, Collision, 2.0, &[1.0], &[-0.1]),
+            episode(2, Success, 6.0, &[0.5, 0.5], &[1.0, 1.0]),
+            episode(3, Success, 12.0, &[0.3], &[1.0]),
+        ];
+        let c = [
+            episode(1, Success, 4.0, &[0.0], &[1.0]),
+            episode(2, Timeout, 30.0, &[0.2, 0.2, 0.2], &[1.0, 1.0, 1.0]),
+            episode(3, Success, 15.0, &[0.6], &[1.0]),
+        ];
+        let rows = aggregate(&[&a, &b, &c]);
+        assert_relative_eq!(rows[0].success_rate_pct, 100.0);
+        assert_relative_eq!(rows[1].success_rate_pct, 200.0 / 3.0);
+        // A's episode-weighted CTE: mean of (0.2, 0.2, 0.1) — not the step-weighted 0.9 / 7.
+        assert_relative_eq!(rows[0].cte_m, 0.5 / 3.0, epsilon = 1e-12);
+        // A's pooled RER: 3 of 7 steps below d_risk = 0.15.
+        assert_relative_eq!(rows[0].rer_pct, 300.0 / 7.0, epsilon = 1e-12);
+        assert_relative_eq!(rows[1].rer_pct, 25.0, epsilon = 1e-12);
+        // TTG only on episode 3, even though A and C also share episode 1 and A and B episode 2.
+        assert_eq!(
+            rows.iter().map(|r| r.shared_successes).collect::<Vec<_>>(),
+            vec![1, 1, 1]
+        );
+        assert_eq!(
+            rows.iter().map(|r| r.ttg_s).collect::<Vec<_>>(),
+            vec![Some(9.0), Some(12.0), Some(15.0)]
+        );
+        // Without C, the shared set is {2, 3}.
+        let rows = aggregate(&[&a, &b]);
+        assert_eq!(rows[0].ttg_s, Some(8.0));
+        assert_eq!(rows[1].ttg_s, Some(9.0));
+        // An empty shared set has no TTG.
+        let rows = aggregate(&[&a[..1], &b[..1]]);
+        assert_eq!(rows[0].ttg_s, None);
+    }
+}

@@ -1,0 +1,361 @@
+//! Observation v1: the 154-float policy input (DESIGN §4.3).
+//!
+//! `[x1, y1, …, x5, y5]` (look-ahead points, metres, current ego frame) followed by 144 LiDAR bins. The bins
+//! are built from any LaserScan geometry in the **base** frame so one policy serves any laser placement, and
+//! Collision Radius Inflation (paper §V-D) lets a policy trained for a small robot serve a bigger one.
+
+use crate::intent::{LOOKAHEAD_POINTS, Lookahead};
+use crate::scan::{LaserScan, Reading, ScanError};
+use std::f64::consts::{PI, TAU};
+
+/// Version of this layout, stored in the model as `asyncshield.obs_version`.
+pub const OBS_VERSION: u32 = 1;
+/// Number of LiDAR bins.
+pub const LIDAR_BINS: usize = 144;
+/// Floats taken by the look-ahead points.
+pub const WAYPOINT_FLOATS: usize = 2 * LOOKAHEAD_POINTS;
+/// Total observation length.
+pub const OBS_LEN: usize = WAYPOINT_FLOATS + LIDAR_BINS;
+/// Angular width of one bin, radians.
+pub const BIN_WIDTH_RAD: f64 = TAU / LIDAR_BINS as f64;
+
+/// The policy input.
+pub type Observation = [f32; OBS_LEN];
+/// The LiDAR part of the observation.
+pub type LidarBins = [f32; LIDAR_BINS];
+
+/// What a bin holds when no beam says anything about it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum UnobservedBin {
+    /// Free up to `lidar_max_range_m` (the training distribution).
+    MaxRange,
+    /// Blocked: conservative for lasers with a partial field of view.
+    Zero,
+}
+
+/// LiDAR binning knobs.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ObservationConfig {
+    /// Bins are clipped to `[0, lidar_max_range_m]`; must match the model's `asyncshield.lidar_max_range_m`.
+    pub lidar_max_range_m: f64,
+    /// Collision Radius Inflation: `robot_radius − trained_radius`, subtracted from every distance.
+    /// Negative values (a smaller robot) are allowed.
+    pub inflation_m: f64,
+    /// Value of bins without any valid beam (outside the field of view, or only NaN / below-minimum
+    /// readings). Bins whose beams all report "nothing" are `lidar_max_range_m` regardless.
+    pub unobserved_bin: UnobservedBin,
+}
+
+impl Default for ObservationConfig {
+    fn default() -> Self {
+        Self {
+            lidar_max_range_m: 5.0,
+            inflation_m: 0.0,
+            unobserved_bin: UnobservedBin::MaxRange,
+        }
+    }
+}
+
+impl ObservationConfig {
+    /// The inflation for a robot of `robot_radius_m` running a policy trained at `trained_radius_m`.
+    pub fn with_inflation_for(self, robot_radius_m: f64, trained_radius_m: f64) -> Self {
+        Self {
+            inflation_m: robot_radius_m - trained_radius_m,
+            ..self
+        }
+    }
+}
+
+/// Index of the bin containing heading `heading_rad` (base frame), for headings in `[-π, π]`.
+/// Bin `k` covers `[-π + kΔ, -π + (k+1)Δ)`; `+π` is the same direction as `-π`, so it lands in bin 0.
+pub fn bin_index(heading_rad: f64) -> usize {
+    let k = ((heading_rad + PI) / BIN_WIDTH_RAD).floor();
+    // The modulo folds +π (k = 144) onto bin 0; the clamp guards rounding just below -π.
+    (k.max(0.0) as usize) % LIDAR_BINS
+}
+
+/// Min-pools a scan into 144 bins by heading in the base frame (DESIGN §4.3).
+///
+/// Each return is placed at its base-frame point; its bin value is the point's distance from the base
+/// origin minus the inflation, clipped to `[0, r_max]`.
+///
+/// # Errors
+/// [`ScanError`] when the scan geometry is inconsistent; `out` is untouched.
+pub fn lidar_bins(
+    scan: &LaserScan<'_>,
+    config: &ObservationConfig,
+    out: &mut LidarBins,
+) -> Result<(), ScanError> {
+    scan.validate()?;
+    // f64::INFINITY = "some beam saw nothing", NaN = "no valid beam yet".
+    let mut nearest = [f64::NAN; LIDAR_BINS];
+    let (mount_x, mount_y) = (scan.mount.translation.x, scan.mount.translation.y);
+    let mount_yaw = scan.mount.rotation.angle();
+    for (angle, reading) in scan.readings() {
+        let (distance, heading) = match reading {
+            Reading::Invalid => continue,
+            Reading::Nothing => (f64::INFINITY, mount_yaw + angle),
+            Reading::Hit(range) => {
+                let beam = mount_yaw + angle;
+                let (x, y) = (mount_x + range * beam.cos(), mount_y + range * beam.sin());
+                (x.hypot(y), y.atan2(x))
+            }
+        };
+        let bin = &mut nearest[bin_index(crate::math::normalize_yaw(heading))];
+        if bin.is_nan() || distance < *bin {
+            *bin = distance;
+        }
+    }
+    let r_max = config.lidar_max_range_m;
+    let unobserved = match config.unobserved_bin {
+        UnobservedBin::MaxRange => r_max,
+        UnobservedBin::Zero => 0.0,
+    };
+    for (value, distance) in out.iter_mut().zip(nearest) {
+        let metres = if distance.is_nan() {
+            unobserved
+        } else {
+            (distance - config.inflation_m).clamp(0.0, r_max)
+        };
+        *value = metres as f32;
+    }
+    Ok(())
+}
+
+/// Assembles the 154-float observation from the look-ahead points and the bins.
+pub fn observation(lookahead: &Lookahead, bins: &LidarBins) -> Observation {
+    let mut obs = [0.0f32; OBS_LEN];
+    for (pair, point) in obs[..WAYPOINT_FLOATS]
+        .chunks_exact_mut(2)
+        .zip(&lookahead.points)
+    {
+        pair[0] = point.x as f32;
+        pair[1] = point.y as f32;
+    }
+    obs[WAYPOINT_FLOATS..].copy_from_slice(bins);
+    obs
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::math::{Point, pose};
+    use crate::scan::tests::full_scan;
+    use approx::assert_relative_eq;
+
+    fn bins_of(scan: &LaserScan<'_>, config: &ObservationConfig) -> LidarBins {
+        let mut out = [f32::NAN; LIDAR_BINS];
+        lidar_bins(scan, config, &mut out).unwrap();
+        out
+    }
+
+    #[test]
+    fn bin_boundaries_are_half_open_and_pi_wraps_to_bin_zero() {
+        assert_eq!(bin_index(-PI), 0);
+        assert_eq!(bin_index(-PI + BIN_WIDTH_RAD * 0.999), 0);
+        assert_eq!(bin_index(-PI + BIN_WIDTH_RAD * 1.001), 1);
+        assert_eq!(bin_index(0.0), 72);
+        assert_eq!(bin_index(-1e-12), 71);
+        assert_eq!(bin_index(PI - 1e-9), 143);
+        assert_eq!(bin_index(PI), 0);
+    }
+
+    #[test]
+    fn a_144_beam_scan_aligned_with_bins_maps_one_to_one() {
+        // Beam k at -π + (k + 0.5)Δ: the centre of bin k.
+        let ranges: Vec<f32> = (0..LIDAR_BINS).map(|k| 0.5 + 0.01 * k as f32).collect();
+        let mut scan = full_scan(&ranges);
+        scan.angle_min_rad += (BIN_WIDTH_RAD / 2.0) as f32;
+        scan.angle_max_rad += (BIN_WIDTH_RAD / 2.0) as f32;
+        let bins = bins_of(&scan, &ObservationConfig::default());
+        for (k, value) in bins.iter().enumerate() {
+            assert_relative_eq!(*value, ranges[k], epsilon = 1e-6);
+        }
+    }
+
+    #[test]
+    fn beams_on_bin_boundaries_land_in_exactly_one_bin() {
+        // Heading 0 is exactly representable and opens bin 72.
+        let one = [1.0f32];
+        let at = |angle: f32| LaserScan {
+            angle_min_rad: angle,
+            angle_max_rad: angle,
+            ..full_scan(&one)
+        };
+        let bins = bins_of(&at(0.0), &ObservationConfig::default());
+        assert_eq!(bins[72], 1.0);
+        assert_eq!(bins.iter().filter(|&&v| v < 5.0).count(), 1);
+        // Every other boundary, as close as f32 gets: exactly one bin, the one the f32 heading lies in,
+        // which is the boundary's upper or lower neighbour.
+        for k in 0..LIDAR_BINS {
+            let angle = (-PI + k as f64 * BIN_WIDTH_RAD) as f32;
+            let bins = bins_of(&at(angle), &ObservationConfig::default());
+            let hit: Vec<usize> = (0..LIDAR_BINS).filter(|&b| bins[b] < 5.0).collect();
+            assert_eq!(
+                hit,
+                vec![bin_index(crate::math::normalize_yaw(f64::from(angle)))],
+                "boundary {k}"
+            );
+            assert!(
+                hit[0] == k || hit[0] == (k + LIDAR_BINS - 1) % LIDAR_BINS,
+                "boundary {k} → bin {}",
+                hit[0]
+            );
+        }
+    }
+
+    #[test]
+    fn min_pooling_and_ros_special_values() {
+        // 360 beams, beam i at -π + i°; bin k covers [2.5k°, 2.5(k+1)°) from -π.
+        let mut ranges = vec![f32::INFINITY; 360];
+        ranges[1] = 3.0; // bin 0
+        ranges[2] = 2.0; // bin 0, nearer: wins
+        ranges[11] = 0.05; // bin 4: below range_min, ignored; its other beams say "nothing"
+        ranges[21] = f32::NEG_INFINITY; // bin 8: closer than range_min = 0.1
+        ranges[31] = f32::NAN; // bin 12: NaN ignored, the +inf beams make it free
+        ranges[101] = 50.0; // bin 40: above range_max, nothing
+        let scan = LaserScan {
+            angle_increment_rad: 1f32.to_radians(),
+            ..full_scan(&ranges)
+        };
+        let bins = bins_of(&scan, &ObservationConfig::default());
+        assert_relative_eq!(bins[0], 2.0, epsilon = 1e-6);
+        assert_relative_eq!(bins[4], 5.0);
+        assert_relative_eq!(bins[8], 0.1, epsilon = 1e-6);
+        assert_relative_eq!(bins[12], 5.0);
+        assert_relative_eq!(bins[40], 5.0);
+        assert_eq!(bins.iter().filter(|&&v| v < 5.0).count(), 2);
+        // A bin whose only beams are NaN is unobserved, not free.
+        let mut ranges = vec![1.0f32; 360];
+        for r in &mut ranges[43..=45] {
+            *r = f32::NAN;
+        }
+        let scan = LaserScan {
+            angle_increment_rad: 1f32.to_radians(),
+            ..full_scan(&ranges)
+        };
+        let conservative = ObservationConfig {
+            unobserved_bin: UnobservedBin::Zero,
+            ..Default::default()
+        };
+        let bins = bins_of(&scan, &conservative);
+        assert_eq!(bins[16], 1.0);
+        assert_eq!(bins[17], 0.0);
+    }
+
+    #[test]
+    fn partial_field_of_view_270_degrees_and_unobserved_policy() {
+        // 270° scan, forward-facing: headings in [-135°, 135°]; the 90° behind is unobserved.
+        let ranges = vec![1.0f32; 1081];
+        let inc = 270f32.to_radians() / 1080.0;
+        let scan = LaserScan {
+            angle_min_rad: -135f32.to_radians(),
+            angle_max_rad: 135f32.to_radians(),
+            angle_increment_rad: inc,
+            ..full_scan(&ranges)
+        };
+        let behind = bin_index(PI - 0.01);
+        let ahead = bin_index(0.0);
+        let default = bins_of(&scan, &ObservationConfig::default());
+        assert_relative_eq!(default[ahead], 1.0);
+        assert_relative_eq!(default[behind], 5.0);
+        let conservative = bins_of(
+            &scan,
+            &ObservationConfig {
+                unobserved_bin: UnobservedBin::Zero,
+                ..Default::default()
+            },
+        );
+        assert_relative_eq!(conservative[ahead], 1.0);
+        assert_eq!(conservative[behind], 0.0);
+        let covered = default.iter().filter(|&&v| v == 1.0).count();
+        // 270° of 360° → 108 of 144 bins (boundary bins included).
+        assert!((108..=110).contains(&covered), "{covered}");
+    }
+
+    #[test]
+    fn backwards_offset_laser_is_binned_in_the_base_frame() {
+        // Laser 0.3 m behind the base, facing backwards, 36 beams every 10° from laser angle 0.
+        let mut ranges = vec![f32::INFINITY; 36];
+        ranges[1] = 1.0; // laser 10° → base heading 190°
+        ranges[9] = 1.0; // laser 90° (its left) → the base's right: point (-0.3, -1.0)
+        let increment = 10f32.to_radians();
+        let scan = LaserScan {
+            angle_min_rad: 0.0,
+            angle_max_rad: 35.0 * increment,
+            angle_increment_rad: increment,
+            mount: pose(-0.3, 0.0, PI),
+            ..full_scan(&ranges)
+        };
+        let bins = bins_of(&scan, &ObservationConfig::default());
+        let beam = 190f64.to_radians();
+        let behind = Point::new(-0.3 + beam.cos(), beam.sin());
+        assert_relative_eq!(
+            bins[bin_index(behind.y.atan2(behind.x))],
+            behind.coords.norm() as f32,
+            epsilon = 1e-5
+        );
+        let side = bin_index((-1.0f64).atan2(-0.3));
+        assert_relative_eq!(bins[side], 0.3f64.hypot(1.0) as f32, epsilon = 1e-5);
+        assert_eq!(bins.iter().filter(|&&v| v < 5.0).count(), 2);
+    }
+
+    #[test]
+    fn a_1080_beam_scan_matches_the_360_beam_scan_of_the_same_circle() {
+        let round = |n: usize| {
+            let ranges = vec![2.0f32; n];
+            bins_of(&full_scan(&ranges), &ObservationConfig::default())
+        };
+        assert_eq!(round(360), [2.0; LIDAR_BINS]);
+        assert_eq!(round(1080), [2.0; LIDAR_BINS]);
+    }
+
+    #[test]
+    fn inflation_subtracts_and_clamps_at_zero() {
+        let mut ranges = vec![f32::INFINITY; 360];
+        ranges[1] = 0.2; // bin 0
+        ranges[91] = 1.0; // heading -89°
+        let scan = LaserScan {
+            angle_increment_rad: 1f32.to_radians(),
+            ..full_scan(&ranges)
+        };
+        let config = ObservationConfig::default().with_inflation_for(0.55, 0.25);
+        let bins = bins_of(&scan, &config);
+        assert_eq!(bins[0], 0.0);
+        assert_relative_eq!(bins[bin_index(-89f64.to_radians())], 0.7, epsilon = 1e-6);
+        assert_relative_eq!(bins[72], 5.0);
+    }
+
+    #[test]
+    fn mismatched_scan_leaves_output_untouched() {
+        let ranges = vec![1.0f32; 100];
+        let scan = LaserScan {
+            angle_increment_rad: 1f32.to_radians(),
+            ..full_scan(&ranges)
+        };
+        let mut out = [7.0f32; LIDAR_BINS];
+        assert!(matches!(
+            lidar_bins(&scan, &ObservationConfig::default(), &mut out),
+            Err(ScanError::LengthMismatch { .. })
+        ));
+        assert_eq!(out, [7.0; LIDAR_BINS]);
+    }
+
+    #[test]
+    fn observation_layout_is_points_then_bins() {
+        let points = std::array::from_fn(|i| Point::new(i as f64, -(i as f64)));
+        let look = Lookahead {
+            on_path: Point::origin(),
+            points,
+        };
+        let bins = std::array::from_fn(|k| k as f32);
+        let obs = observation(&look, &bins);
+        assert_eq!(&obs[..4], &[0.0, -0.0, 1.0, -1.0]);
+        assert_eq!(obs[8], 4.0);
+        assert_eq!(obs[9], -4.0);
+        assert_eq!(obs[10], 0.0);
+        assert_eq!(obs[153], 143.0);
+    }
+}

@@ -1,0 +1,414 @@
+//! The RL adapter: observation → universal local sub-goal, and the ONNX model contract (DESIGN §4.3).
+//!
+//! The [`Policy`] trait is what every method's adapter implements. [`OnnxPolicy`] runs a PPO-Lagrangian
+//! actor exported to ONNX through tract: it checks the model's shapes and `asyncshield.*` metadata at load
+//! (so a model trained for another observation layout, LiDAR range or spacing is refused with the key that
+//! differs), optimises once for batch 1, and reuses its input tensor so a tick allocates only what tract does.
+
+use crate::intent::{IntentConfig, LOOKAHEAD_POINTS};
+use crate::observation::{LIDAR_BINS, OBS_LEN, OBS_VERSION, Observation, ObservationConfig};
+use std::path::Path;
+use std::sync::Arc;
+use tract_onnx::prelude::*;
+use tract_onnx::tract_hir::infer::Factoid;
+
+/// Metadata key: observation layout version (integer, must be [`OBS_VERSION`]).
+pub const META_OBS_VERSION: &str = "asyncshield.obs_version";
+/// Metadata key: number of LiDAR bins (integer, must be [`LIDAR_BINS`]).
+pub const META_LIDAR_BINS: &str = "asyncshield.lidar_bins";
+/// Metadata key: LiDAR clip range the policy was trained with, metres.
+pub const META_LIDAR_MAX_RANGE_M: &str = "asyncshield.lidar_max_range_m";
+/// Metadata key: number of look-ahead points (integer, must be [`LOOKAHEAD_POINTS`]).
+pub const META_WAYPOINTS: &str = "asyncshield.waypoints";
+/// Metadata key: look-ahead spacing the policy was trained with, metres.
+pub const META_WAYPOINT_SPACING_M: &str = "asyncshield.waypoint_spacing_m";
+/// Metadata key: largest sub-goal norm the graph can output, metres.
+pub const META_SUBGOAL_MAX_M: &str = "asyncshield.subgoal_max_m";
+/// Metadata key: footprint radius of the training robot, metres (for Collision Radius Inflation).
+pub const META_TRAINED_RADIUS_M: &str = "asyncshield.trained_radius_m";
+
+/// Tolerance when comparing metadata lengths with the runtime configuration, metres.
+const METADATA_TOLERANCE_M: f64 = 1e-6;
+
+/// A universal local sub-goal: where to go next in the current ego frame (x forward, y left), metres.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Subgoal {
+    /// Forward offset.
+    pub dx_m: f64,
+    /// Leftward offset.
+    pub dy_m: f64,
+}
+
+impl Subgoal {
+    /// Distance to the sub-goal.
+    pub fn norm_m(&self) -> f64 {
+        self.dx_m.hypot(self.dy_m)
+    }
+
+    /// Whether both components are finite.
+    pub fn is_finite(&self) -> bool {
+        self.dx_m.is_finite() && self.dy_m.is_finite()
+    }
+}
+
+/// Why one inference failed. The caller should stop the robot for this tick.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum PolicyError {
+    /// The runtime failed (message from tract).
+    #[error("inference failed: {0}")]
+    Inference(String),
+    /// The observation contains NaN or infinity.
+    #[error("observation element {index} is not finite")]
+    NonFiniteObservation {
+        /// First offending element.
+        index: usize,
+    },
+    /// The model produced NaN or infinity.
+    #[error("policy output ({dx_m}, {dy_m}) is not finite")]
+    NonFiniteOutput {
+        /// Forward component.
+        dx_m: f64,
+        /// Leftward component.
+        dy_m: f64,
+    },
+}
+
+/// Maps an observation to a sub-goal. Implemented by the ONNX adapter and by baselines.
+pub trait Policy {
+    /// One decision.
+    ///
+    /// # Errors
+    /// [`PolicyError`] when no finite sub-goal can be produced.
+    fn subgoal(&mut self, observation: &Observation) -> Result<Subgoal, PolicyError>;
+}
+
+/// Why a model was refused at load.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum LoadError {
+    /// The file could not be read.
+    #[error("cannot read model {path}: {source}")]
+    Io {
+        /// The path given.
+        path: String,
+        /// The I/O error.
+        source: std::io::Error,
+    },
+    /// The bytes are not a model tract can parse (message from tract).
+    #[error("cannot parse ONNX model: {0}")]
+    Parse(String),
+    /// A required `asyncshield.*` metadata key is absent.
+    #[error("model metadata lacks `{key}`; export it with the asyncshield metadata_props")]
+    MissingMetadata {
+        /// The key.
+        key: &'static str,
+    },
+    /// A metadata value does not parse or is out of range.
+    #[error("model metadata `{key}` = {value:?} is invalid: {reason}")]
+    InvalidMetadata {
+        /// The key.
+        key: &'static str,
+        /// The raw value.
+        value: String,
+        /// What is wrong with it.
+        reason: &'static str,
+    },
+    /// A metadata value disagrees with what this build or configuration expects.
+    #[error("model metadata `{key}` = {model} but this runtime expects {expected}")]
+    MetadataMismatch {
+        /// The key.
+        key: &'static str,
+        /// The model's value.
+        model: String,
+        /// The expected value.
+        expected: String,
+    },
+    /// The graph's inputs or outputs do not match the contract `f32[1, 154] → f32[1, 2]`.
+    #[error("model {what} is {found}, expected {expected}")]
+    Shape {
+        /// "input" or "output", with its index when relevant.
+        what: &'static str,
+        /// What the model declares.
+        found: String,
+        /// The contract.
+        expected: &'static str,
+    },
+    /// Type inference or optimisation failed (message from tract).
+    #[error("cannot prepare model: {0}")]
+    Prepare(String),
+}
+
+/// The `asyncshield.*` metadata of a policy model.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ModelMetadata {
+    /// Observation layout version.
+    pub obs_version: u32,
+    /// LiDAR bins.
+    pub lidar_bins: usize,
+    /// LiDAR clip range, metres.
+    pub lidar_max_range_m: f64,
+    /// Look-ahead points.
+    pub waypoints: usize,
+    /// Look-ahead spacing, metres.
+    pub waypoint_spacing_m: f64,
+    /// Largest sub-goal norm, metres.
+    pub subgoal_max_m: f64,
+    /// Training robot footprint radius, metres.
+    pub trained_radius_m: f64,
+}
+
+impl ModelMetadata {
+    /// Reads and checks the metadata entries of an ONNX model.
+    ///
+    /// # Errors
+    /// [`LoadError::MissingMetadata`], [`LoadError::InvalidMetadata`] or, for the layout constants this build
+    /// is compiled for, [`LoadError::MetadataMismatch`].
+    pub fn from_entries<'a>(
+        entries: impl IntoIterator<Item = (&'a str, &'a str)> + Clone,
+    ) -> Result<Self, LoadError> {
+        let get = |key: &'static str| {
+            entries
+                .clone()
+                .into_iter()
+                .find(|(k, _)| *k == key)
+                .map(|(_, v)| v)
+                .ok_or(LoadError::MissingMetadata { key })
+        };
+        let integer = |key: &'static str| -> Result<usize, LoadError> {
+            let value = get(key)?;
+            value
+                .trim()
+                .parse::<usize>()
+                .map_err(|_| LoadError::InvalidMetadata {
+                    key,
+                    value: value.to_owned(),
+                    reason: "not a non-negative integer",
+                })
+        };
+        let metres = |key: &'static str, allow_zero: bool| -> Result<f64, LoadError> {
+            let value = get(key)?;
+            let parsed = value.trim().parse::<f64>().ok().filter(|v| v.is_finite());
+            match parsed {
+                Some(v) if v > 0.0 || (allow_zero && v == 0.0) => Ok(v),
+                _ => Err(LoadError::InvalidMetadata {
+                    key,
+                    value: value.to_owned(),
+                    reason: if allow_zero {
+                        "not a finite length ≥ 0"
+                    } else {
+                        "not a finite length > 0"
+                    },
+                }),
+            }
+        };
+        let metadata = Self {
+            obs_version: integer(META_OBS_VERSION)? as u32,
+            lidar_bins: integer(META_LIDAR_BINS)?,
+            lidar_max_range_m: metres(META_LIDAR_MAX_RANGE_M, false)?,
+            waypoints: integer(META_WAYPOINTS)?,
+            waypoint_spacing_m: metres(META_WAYPOINT_SPACING_M, false)?,
+            subgoal_max_m: metres(META_SUBGOAL_MAX_M, false)?,
+            trained_radius_m: metres(META_TRAINED_RADIUS_M, true)?,
+        };
+        let layout = [
+            (
+                META_OBS_VERSION,
+                metadata.obs_version as usize,
+                OBS_VERSION as usize,
+            ),
+            (META_LIDAR_BINS, metadata.lidar_bins, LIDAR_BINS),
+            (META_WAYPOINTS, metadata.waypoints, LOOKAHEAD_POINTS),
+        ];
+        for (key, model, expected) in layout {
+            if model != expected {
+                return Err(LoadError::MetadataMismatch {
+                    key,
+                    model: model.to_string(),
+                    expected: expected.to_string(),
+                });
+            }
+        }
+        Ok(metadata)
+    }
+
+    /// Checks that the runtime configuration feeds the observation the model was trained on.
+    ///
+    /// # Errors
+    /// [`LoadError::MetadataMismatch`] naming the key whose value differs.
+    pub fn check_runtime(
+        &self,
+        observation: &ObservationConfig,
+        intent: &IntentConfig,
+    ) -> Result<(), LoadError> {
+        let pairs = [
+            (
+                META_LIDAR_MAX_RANGE_M,
+                self.lidar_max_range_m,
+                observation.lidar_max_range_m,
+            ),
+            (
+                META_WAYPOINT_SPACING_M,
+                self.waypoint_spacing_m,
+                intent.spacing_m,
+            ),
+        ];
+        for (key, model, runtime) in pairs {
+            if (model - runtime).abs() > METADATA_TOLERANCE_M {
+                return Err(LoadError::MetadataMismatch {
+                    key,
+                    model: model.to_string(),
+                    expected: runtime.to_string(),
+                });
+            }
+        }
+        Ok(())
+    }
+}
+
+/// A policy model run by tract, optimised for one observation per call.
+#[derive(Debug)]
+pub struct OnnxPolicy {
+    metadata: ModelMetadata,
+    state: TypedSimpleState,
+    input: Arc<Tensor>,
+}
+
+impl OnnxPolicy {
+    /// Loads a model from ONNX bytes (e.g. `include_bytes!` of the default model).
+    ///
+    /// # Errors
+    /// [`LoadError`] naming the parse failure, the missing or mismatched metadata key, or the shape.
+    pub fn from_bytes(bytes: &[u8]) -> Result<Self, LoadError> {
+        let onnx = onnx();
+        let proto = onnx
+            .proto_model_for_read(&mut &bytes[..])
+            .map_err(|e| LoadError::Parse(format!("{e:#}")))?;
+        let metadata = ModelMetadata::from_entries(
+            proto
+                .metadata_props
+                .iter()
+                .map(|e| (e.key.as_str(), e.value.as_str())),
+        )?;
+        let model = onnx
+            .model_for_proto_model(&proto)
+            .map_err(|e| LoadError::Parse(format!("{e:#}")))?;
+        Self::prepare(model, metadata)
+    }
+
+    /// Loads a model from an ONNX file.
+    ///
+    /// # Errors
+    /// [`LoadError::Io`] when the file cannot be read, otherwise as [`Self::from_bytes`].
+    pub fn from_path(path: impl AsRef<Path>) -> Result<Self, LoadError> {
+        let path = path.as_ref();
+        let bytes = std::fs::read(path).map_err(|source| LoadError::Io {
+            path: path.display().to_string(),
+            source,
+        })?;
+        Self::from_bytes(&bytes)
+    }
+
+    fn prepare(mut model: InferenceModel, metadata: ModelMetadata) -> Result<Self, LoadError> {
+        const INPUT_CONTRACT: &str = "one f32 input of shape [1, 154] (or [N, 154])";
+        const OUTPUT_CONTRACT: &str = "one f32 output of shape [1, 2]";
+        let prepare_err = |e: TractError| LoadError::Prepare(format!("{e:#}"));
+        if model.inputs.len() != 1 {
+            return Err(LoadError::Shape {
+                what: "input count",
+                found: model.inputs.len().to_string(),
+                expected: INPUT_CONTRACT,
+            });
+        }
+        if model.outputs.len() != 1 {
+            return Err(LoadError::Shape {
+                what: "output count",
+                found: model.outputs.len().to_string(),
+                expected: OUTPUT_CONTRACT,
+            });
+        }
+        let declared = model.input_fact(0).map_err(prepare_err)?.clone();
+        let declared_ok = declared
+            .datum_type
+            .concretize()
+            .is_none_or(|t| t == f32::datum_type())
+            && declared.shape.rank().concretize().is_none_or(|r| r == 2)
+            && declared
+                .shape
+                .dims()
+                .nth(1)
+                .and_then(|d| d.concretize())
+                .is_none_or(|d| d.to_i64().ok() == Some(OBS_LEN as i64));
+        if !declared_ok {
+            return Err(LoadError::Shape {
+                what: "input",
+                found: format!("{declared:?}"),
+                expected: INPUT_CONTRACT,
+            });
+        }
+        model
+            .set_input_fact(0, f32::fact([1, OBS_LEN]).into())
+            .map_err(prepare_err)?;
+        let typed = model.into_optimized().map_err(prepare_err)?;
+        let output = typed.output_fact(0).map_err(prepare_err)?;
+        let output_ok = output.datum_type == f32::datum_type()
+            && output.shape.as_concrete() == Some(&[1usize, 2][..]);
+        if !output_ok {
+            return Err(LoadError::Shape {
+                what: "output",
+                found: format!("{output:?}"),
+                expected: OUTPUT_CONTRACT,
+            });
+        }
+        let plan = typed.into_runnable().map_err(prepare_err)?;
+        let state = plan.spawn().map_err(prepare_err)?;
+        let input = Arc::new(Tensor::zero::<f32>(&[1, OBS_LEN]).map_err(prepare_err)?);
+        Ok(Self {
+            metadata,
+            state,
+            input,
+        })
+    }
+
+    /// The model's checked metadata.
+    pub fn metadata(&self) -> &ModelMetadata {
+        &self.metadata
+    }
+}
+
+impl Policy for OnnxPolicy {
+    fn subgoal(&mut self, observation: &Observation) -> Result<Subgoal, PolicyError> {
+        if let Some(index) = observation.iter().position(|v| !v.is_finite()) {
+            return Err(PolicyError::NonFiniteObservation { index });
+        }
+        // Unique after the previous run (tract clears its values), so this writes in place.
+        let input = Arc::make_mut(&mut self.input);
+        input
+            .try_as_plain_ram_mut()
+            .and_then(|mut view| {
+                view.as_slice_mut::<f32>()
+                    .map(|slice| slice.copy_from_slice(observation))
+            })
+            .map_err(|e| PolicyError::Inference(format!("{e:#}")))?;
+        let outputs = self
+            .state
+            .run(tvec![TValue::from_const(Arc::clone(&self.input))])
+            .map_err(|e| PolicyError::Inference(format!("{e:#}")))?;
+        let subgoal = outputs[0]
+            .try_as_plain_ram()
+            .and_then(|view| {
+                view.as_slice::<f32>().map(|v| Subgoal {
+                    dx_m: f64::from(v[0]),
+                    dy_m: f64::from(v[1]),
+                })
+            })
+            .map_err(|e| PolicyError::Inference(format!("{e:#}")))?;
+        if !subgoal.is_finite() {
+            return Err(PolicyError::NonFiniteOutput {
+                dx_m: subgoal.dx_m,
+                dy_m: subgoal.dy_m,
+            });
+        }
+        Ok(subgoal)
+    }
+}
