@@ -25,6 +25,7 @@ class RunConfig:
 @dataclass
 class EnvConfig:
     scenario: str = "paper-train"
+    threads: int = 2
 
 
 @dataclass

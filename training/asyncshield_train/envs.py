@@ -44,12 +44,16 @@ class AsyncShieldNavEnv(gym.Env):
 
     def __init__(self, scenario: str = "paper-train"):
         self._vec = make_vec_env(scenario, 1)
+        self.contract = dict(self._vec.metadata)
+        # The simulator clips the sub-goal by norm; the box is the smallest one around that disc.
         lim = np.float32(self._vec.subgoal_max_m)
         self.action_space = gym.spaces.Box(-lim, lim, shape=(self._vec.act_dim,), dtype=np.float32)
-        self.observation_space = gym.spaces.Box(
-            -np.inf, np.inf, shape=(self._vec.obs_dim,), dtype=np.float32
-        )
-        self.contract = dict(self._vec.metadata)
+        # Look-ahead points are unbounded metres; LiDAR bins are clipped to [0, r_max].
+        waypoint_floats = 2 * int(self.contract["asyncshield.waypoints"])
+        r_max = np.float32(self.contract["asyncshield.lidar_max_range_m"])
+        low = np.concatenate([np.full(waypoint_floats, -np.inf), np.zeros(self._vec.obs_dim - waypoint_floats)])
+        high = np.concatenate([np.full(waypoint_floats, np.inf), np.full(self._vec.obs_dim - waypoint_floats, r_max)])
+        self.observation_space = gym.spaces.Box(low.astype(np.float32), high.astype(np.float32), dtype=np.float32)
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)

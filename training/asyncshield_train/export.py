@@ -24,6 +24,7 @@ OPSET = 17
 IR_VERSION = 8
 INPUT_NAME = "obs"
 OUTPUT_NAME = "subgoal"
+FIXTURE_TOLERANCE_M = 1e-5
 ACTIVATION_OPS = {"tanh": "Tanh", "relu": "Relu"}
 
 
@@ -107,14 +108,16 @@ def export_onnx(bundle: dict, path: Path) -> onnx.ModelProto:
     return model
 
 
-def write_fixture(bundle: dict, obs: np.ndarray, path: Path, model_name: str) -> None:
-    """Inputs and the trainer's outputs, for the Rust tract parity test (crates/py/tests)."""
-    out = reference_subgoal(bundle, obs)
+def write_fixture(path: Path, model_name: str, inputs: np.ndarray, outputs: np.ndarray) -> None:
+    """Inputs and the trainer's outputs for the Rust tract parity test (crates/py/tests/py.rs).
+
+    The tolerance is 1e-5 m: both sides run the same float32 graph, so differences come only from the order of
+    float32 accumulation in the matrix products (observed ≈1e-7 m)."""
     payload = {
         "model": model_name,
-        "tolerance_m": 1e-5,
-        "obs": np.asarray(obs, np.float32).tolist(),
-        "subgoal": out.astype(np.float32).tolist(),
+        "tolerance": FIXTURE_TOLERANCE_M,
+        "inputs": np.asarray(inputs, np.float32).tolist(),
+        "outputs": np.asarray(outputs, np.float32).tolist(),
     }
     path.write_text(json.dumps(payload))
 
@@ -131,7 +134,8 @@ def main(argv: list[str] | None = None) -> None:
     if args.fixture is not None:
         if args.obs is None:
             raise SystemExit("--fixture needs --obs")
-        write_fixture(bundle, np.load(args.obs), args.fixture, args.onnx.name)
+        obs = np.load(args.obs)
+        write_fixture(args.fixture, args.onnx.name, obs, reference_subgoal(bundle, obs))
     print(f"wrote {args.onnx}")
 
 

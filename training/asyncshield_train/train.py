@@ -46,7 +46,7 @@ from .ppo_lag import (
 def make_rust_env(cfg: TrainConfig):
     from .envs import make_vec_env
 
-    return make_vec_env(cfg.env.scenario, cfg.run.num_envs)
+    return make_vec_env(cfg.env.scenario, cfg.run.num_envs, threads=cfg.env.threads)
 
 
 class Trainer:

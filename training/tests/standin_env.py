@@ -52,6 +52,21 @@ class StandInVecEnv:
         lidar = np.where(diff < 0.3, np.clip(clearance, 0, 5)[:, None], 5.0)
         return np.concatenate([wps, lidar], axis=1).astype(np.float32)
 
+    # A2C2 mode: features = lidar 144, velocity 3, waypoints 10, base sub-goal 2, time-in-chunk 2 (161), like
+    # the simulator's; the "expert" heads for the goal, the "base" is that direction rotated by a stale 0.5 rad.
+    a2c2_feature_dim = 161
+    a2c2_metadata = {"asyncshield.a2c2.feature_dim": "161"}
+
+    def a2c2_state(self):
+        obs = self._obs()
+        expert = obs[:, 0:2] / (np.linalg.norm(obs[:, 0:2], axis=1, keepdims=True) + 1e-9)
+        c, s = np.cos(0.5), np.sin(0.5)
+        base = np.stack([c * expert[:, 0] - s * expert[:, 1], s * expert[:, 0] + c * expert[:, 1]], axis=1)
+        k = 2 * np.pi * (self.t % 7) / 7
+        feats = np.concatenate([obs[:, 10:], np.zeros((self.num_envs, 3)), obs[:, :10], base,
+                                np.stack([np.sin(k), np.cos(k)], axis=1)], axis=1)
+        return feats.astype(np.float32), base.astype(np.float32), expert.astype(np.float32)
+
     def step(self, actions: np.ndarray):
         actions = np.clip(np.asarray(actions, np.float64), -1, 1)
         before = np.linalg.norm(self.goal - self.pos, axis=1)

@@ -71,7 +71,7 @@ def test_graph_contract_and_metadata(bundle, tmp_path):
 def test_fixture_holds_trainer_outputs(bundle, tmp_path):
     obs = observations(8)
     fixture = tmp_path / "fixture.json"
-    write_fixture(bundle, obs, fixture, "policy.onnx")
+    write_fixture(fixture, "policy.onnx", obs, reference_subgoal(bundle, obs))
     data = json.loads(fixture.read_text())
-    np.testing.assert_allclose(np.array(data["subgoal"], np.float32), reference_subgoal(bundle, obs))
-    assert np.array(data["obs"]).shape == (8, 154)
+    np.testing.assert_array_equal(np.array(data["outputs"], np.float32), reference_subgoal(bundle, obs))
+    np.testing.assert_array_equal(np.array(data["inputs"], np.float32), obs)
