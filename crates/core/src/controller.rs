@@ -334,6 +334,12 @@ impl Controller {
         self.last_sent = self.chassis.zero_command();
     }
 
+    /// One step of a controlled stop: every velocity moves toward zero within the chassis' acceleration
+    /// limits (steering is held). Use it for the intent timeout; for stale sensors send a zero command.
+    pub fn decelerate(&mut self, dt_s: f64) -> Command {
+        self.command(Subgoal::default(), dt_s)
+    }
+
     /// The command toward `subgoal` after `dt_s` since the last one, within velocity and acceleration
     /// limits. A non-finite sub-goal is treated as "stop" (decelerating within limits); a non-positive or
     /// non-finite `dt_s` allows no change.

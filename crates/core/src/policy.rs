@@ -30,6 +30,16 @@ pub const META_TRAINED_RADIUS_M: &str = "asyncshield.trained_radius_m";
 /// Tolerance when comparing metadata lengths with the runtime configuration, metres.
 const METADATA_TOLERANCE_M: f64 = 1e-6;
 
+/// Committed fixture models (random weights, made by `crates/core/fixtures/make_fixture.py`) for tests and
+/// benchmarks of this and dependent crates. They are not trained policies.
+pub mod fixtures {
+    /// A valid 154→4→2 model with the full `asyncshield.*` metadata.
+    pub const TINY_MLP_PATH: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/fixtures/tiny_mlp.onnx");
+    /// A valid 154→256→256→2 model, the size the benchmarks use.
+    pub const BENCH_MLP_PATH: &str =
+        concat!(env!("CARGO_MANIFEST_DIR"), "/fixtures/bench_mlp.onnx");
+}
+
 /// A universal local sub-goal: where to go next in the current ego frame (x forward, y left), metres.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct Subgoal {
@@ -410,5 +420,210 @@ impl Policy for OnnxPolicy {
             });
         }
         Ok(subgoal)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn fixture(name: &str) -> String {
+        format!("{}/fixtures/{name}", env!("CARGO_MANIFEST_DIR"))
+    }
+
+    struct Expected {
+        tolerance: f64,
+        input: Observation,
+        output: [f64; 2],
+    }
+
+    fn expected() -> Expected {
+        let text = std::fs::read_to_string(fixture("tiny_mlp.expected.json")).unwrap();
+        let json: serde_json::Value = serde_json::from_str(&text).unwrap();
+        let floats = |key: &str| -> Vec<f64> {
+            json[key]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|v| v.as_f64().unwrap())
+                .collect()
+        };
+        let input: Vec<f32> = floats("input").into_iter().map(|v| v as f32).collect();
+        let output = floats("output");
+        Expected {
+            tolerance: json["tolerance"].as_f64().unwrap(),
+            input: input.try_into().unwrap(),
+            output: [output[0], output[1]],
+        }
+    }
+
+    #[test]
+    fn policy_is_send() {
+        fn assert_send<T: Send>() {}
+        assert_send::<OnnxPolicy>();
+    }
+
+    #[test]
+    fn tiny_fixture_matches_numpy_and_reuses_its_input_tensor() {
+        let want = expected();
+        let mut policy = OnnxPolicy::from_path(fixtures::TINY_MLP_PATH).unwrap();
+        assert_eq!(policy.metadata().trained_radius_m, 0.25);
+        assert_eq!(policy.metadata().lidar_max_range_m, 5.0);
+        let buffer = Arc::as_ptr(&policy.input);
+        for _ in 0..3 {
+            let got = policy.subgoal(&want.input).unwrap();
+            assert!(
+                (got.dx_m - want.output[0]).abs() < want.tolerance,
+                "{got:?} vs {:?}",
+                want.output
+            );
+            assert!(
+                (got.dy_m - want.output[1]).abs() < want.tolerance,
+                "{got:?} vs {:?}",
+                want.output
+            );
+        }
+        assert_eq!(
+            Arc::as_ptr(&policy.input),
+            buffer,
+            "input tensor was reallocated"
+        );
+        let other = policy.subgoal(&[0.0; OBS_LEN]).unwrap();
+        assert!(
+            (other.dx_m - want.output[0]).abs() > 1e-3,
+            "output does not depend on the input"
+        );
+    }
+
+    #[test]
+    fn symbolic_batch_is_fixed_to_one() {
+        let want = expected();
+        let mut policy = OnnxPolicy::from_path(fixture("tiny_mlp_batch_n.onnx")).unwrap();
+        let got = policy.subgoal(&want.input).unwrap();
+        assert!((got.dx_m - want.output[0]).abs() < want.tolerance);
+    }
+
+    #[test]
+    fn bad_models_are_refused_naming_the_problem() {
+        let load = |name: &str| OnnxPolicy::from_path(fixture(name)).unwrap_err();
+        assert!(matches!(
+            load("tiny_mlp_no_metadata.onnx"),
+            LoadError::MissingMetadata {
+                key: META_OBS_VERSION
+            }
+        ));
+        let err = load("tiny_mlp_wrong_bins.onnx");
+        assert!(
+            matches!(
+                &err,
+                LoadError::MetadataMismatch {
+                    key: META_LIDAR_BINS,
+                    ..
+                }
+            ),
+            "{err}"
+        );
+        assert_eq!(
+            err.to_string(),
+            "model metadata `asyncshield.lidar_bins` = 72 but this runtime expects 144"
+        );
+        assert!(matches!(
+            load("tiny_mlp_input_153.onnx"),
+            LoadError::Shape { what: "input", .. }
+        ));
+        assert!(matches!(
+            load("tiny_mlp_output_3.onnx"),
+            LoadError::Shape { what: "output", .. }
+        ));
+        assert!(matches!(load("does_not_exist.onnx"), LoadError::Io { .. }));
+        assert!(matches!(
+            OnnxPolicy::from_bytes(b"not a model"),
+            Err(LoadError::Parse(_))
+        ));
+    }
+
+    #[test]
+    fn non_finite_observations_are_refused_before_inference() {
+        let mut policy = OnnxPolicy::from_path(fixtures::TINY_MLP_PATH).unwrap();
+        let mut obs = [1.0f32; OBS_LEN];
+        obs[20] = f32::NAN;
+        assert_eq!(
+            policy.subgoal(&obs),
+            Err(PolicyError::NonFiniteObservation { index: 20 })
+        );
+    }
+
+    #[test]
+    fn metadata_values_are_validated_and_compared_with_the_runtime() {
+        let good = [
+            (META_OBS_VERSION, "1"),
+            (META_LIDAR_BINS, "144"),
+            (META_LIDAR_MAX_RANGE_M, "5.0"),
+            (META_WAYPOINTS, "5"),
+            (META_WAYPOINT_SPACING_M, "0.2"),
+            (META_SUBGOAL_MAX_M, "1.0"),
+            (META_TRAINED_RADIUS_M, "0"),
+        ];
+        let with = |key: &str, value: &'static str| {
+            let entries: Vec<(&str, &str)> = good
+                .iter()
+                .map(|&(k, v)| if k == key { (k, value) } else { (k, v) })
+                .collect();
+            ModelMetadata::from_entries(entries.iter().copied())
+        };
+        let metadata = ModelMetadata::from_entries(good.iter().copied()).unwrap();
+        assert_eq!(metadata.trained_radius_m, 0.0);
+        assert!(matches!(
+            with(META_WAYPOINTS, "five"),
+            Err(LoadError::InvalidMetadata {
+                key: META_WAYPOINTS,
+                ..
+            })
+        ));
+        assert!(matches!(
+            with(META_SUBGOAL_MAX_M, "0"),
+            Err(LoadError::InvalidMetadata { .. })
+        ));
+        assert!(matches!(
+            with(META_TRAINED_RADIUS_M, "-0.1"),
+            Err(LoadError::InvalidMetadata { .. })
+        ));
+        assert!(matches!(
+            with(META_LIDAR_MAX_RANGE_M, "NaN"),
+            Err(LoadError::InvalidMetadata { .. })
+        ));
+        assert!(matches!(
+            with(META_OBS_VERSION, "2"),
+            Err(LoadError::MetadataMismatch {
+                key: META_OBS_VERSION,
+                ..
+            })
+        ));
+
+        metadata
+            .check_runtime(&ObservationConfig::default(), &IntentConfig::default())
+            .unwrap();
+        let spacing = IntentConfig {
+            spacing_m: 0.25,
+            ..Default::default()
+        };
+        assert!(matches!(
+            metadata.check_runtime(&ObservationConfig::default(), &spacing),
+            Err(LoadError::MetadataMismatch {
+                key: META_WAYPOINT_SPACING_M,
+                ..
+            })
+        ));
+        let range = ObservationConfig {
+            lidar_max_range_m: 3.5,
+            ..Default::default()
+        };
+        assert!(matches!(
+            metadata.check_runtime(&range, &IntentConfig::default()),
+            Err(LoadError::MetadataMismatch {
+                key: META_LIDAR_MAX_RANGE_M,
+                ..
+            })
+        ));
     }
 }
