@@ -67,14 +67,17 @@ def set_actor_lr(opt_state: OptStates, lr: float) -> OptStates:
 
 @partial(jax.jit, static_argnames=("activation",))
 def act(params: Params, obs_n: jax.Array, key: jax.Array, activation: str):
-    """Samples pre-squash actions for a batch of worlds; returns (u, logp, v_r, v_c)."""
+    """Samples pre-squash actions for a batch of worlds; returns (u, logp, v_r, v_c, next_key).
+
+    The key is split inside the jitted call, so a rollout step costs one dispatch."""
+    key, sub = jax.random.split(key)
     mean = mlp(params.actor["mlp"], obs_n, activation)
     log_std = params.actor["log_std"]
-    u = mean + jnp.exp(log_std) * jax.random.normal(key, mean.shape)
+    u = mean + jnp.exp(log_std) * jax.random.normal(sub, mean.shape)
     logp = gaussian_log_prob(mean, log_std, u)
     v_r = critic_value(params.reward_critic, obs_n, activation)
     v_c = critic_value(params.cost_critic, obs_n, activation)
-    return u, logp, v_r, v_c
+    return u, logp, v_r, v_c, key
 
 
 @partial(jax.jit, static_argnames=("activation",))

@@ -143,8 +143,8 @@ class Trainer:
         for t in range(T):
             self.norm.update(self.obs)
             obs_n = self.norm.normalize(self.obs)
-            self.key, sub = jax.random.split(self.key)
-            u, logp, v_r, v_c = jax.device_get(act_fn(self.params, obs_n, sub, activation))
+            u, logp, v_r, v_c, self.key = act_fn(self.params, obs_n, self.key, activation)
+            u, logp, v_r, v_c = jax.device_get((u, logp, v_r, v_c))
             action = squash(u, np.float32(self.subgoal_max_m)).astype(np.float32)
             obs, reward, cost, terminated, truncated, info = self.env.step(action)
             buf_obs[t], buf_u[t] = obs_n, u
