@@ -4,7 +4,8 @@ The graph holds the whole deployed function — `squash(MLP(clip((obs − mean)/
 tanh squash of `networks.squash` and the scaling to metres — so the contract is physical units (DESIGN §4.3),
 plus the `asyncshield.*` metadata the core loader checks.
 
-    python -m asyncshield_train.export runs/full/policy.pkl models/asyncshield.onnx [--fixture F.json]
+    python -m asyncshield_train.export runs/full/policy.pkl models/asyncshield.onnx \
+        --fixture models/asyncshield.onnx.fixture.json
 """
 
 from __future__ import annotations
@@ -122,21 +123,37 @@ def write_fixture(path: Path, model_name: str, inputs: np.ndarray, outputs: np.n
     path.write_text(json.dumps(payload))
 
 
+def sample_observations(scenario: str, count: int, seed: int) -> np.ndarray:
+    """Real observations from the simulator (worlds driven by seeded random sub-goals), for fixtures."""
+    from .envs import make_vec_env
+
+    env = make_vec_env(scenario, 4)
+    rng = np.random.default_rng(seed)
+    obs = env.reset(seed)
+    picked = []
+    for step in range(25 * count):
+        if step % 25 == 0:
+            picked.append(obs[len(picked) % env.num_envs].copy())
+        obs = env.step(rng.uniform(-1, 1, (env.num_envs, 2)).astype(np.float32))[0]
+    return np.stack(picked[:count])
+
+
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("policy", type=Path, help="policy.pkl written by the trainer")
     ap.add_argument("onnx", type=Path)
-    ap.add_argument("--fixture", type=Path, help="also write a parity fixture (observations from --obs)")
-    ap.add_argument("--obs", type=Path, help=".npy of raw observations [B, 154] for the fixture")
+    ap.add_argument("--fixture", type=Path, help="also write a tract parity fixture (inputs + trainer outputs)")
+    ap.add_argument("--scenario", default="paper-train", help="where the fixture's observations come from")
+    ap.add_argument("--samples", type=int, default=32)
     args = ap.parse_args(argv)
     bundle = checkpoint.load(args.policy)
     export_onnx(bundle, args.onnx)
     if args.fixture is not None:
-        if args.obs is None:
-            raise SystemExit("--fixture needs --obs")
-        obs = np.load(args.obs)
-        write_fixture(args.fixture, args.onnx.name, obs, reference_subgoal(bundle, obs))
-    print(f"wrote {args.onnx}")
+        obs = sample_observations(args.scenario, args.samples, seed=0)
+        expected = reference_subgoal(bundle, obs)
+        np.testing.assert_allclose(onnxruntime_subgoal(args.onnx, obs), expected, atol=FIXTURE_TOLERANCE_M)
+        write_fixture(args.fixture, args.onnx.name, obs, expected)
+    print(f"wrote {args.onnx}" + (f" and {args.fixture}" if args.fixture else ""))
 
 
 if __name__ == "__main__":

@@ -235,6 +235,8 @@ class Trainer:
                 f"λ {row['lambda']:.3f} SR {100 * row['success_rate']:.0f}%"
             )
             bar.update(1)
+            if not progress:
+                print(json.dumps({k: (round(v, 4) if isinstance(v, float) else v) for k, v in row.items()}), flush=True)
             if self.epoch % cfg.run.checkpoint_every_epochs == 0 or self.epoch == cfg.epochs:
                 self.save_checkpoint()
                 checkpoint.save(self.run_dir / "policy.pkl", self.policy_bundle())
