@@ -1,0 +1,275 @@
+//! A planar LiDAR that writes ROS `sensor_msgs/LaserScan` ranges, fast enough for millions of scans.
+//!
+//! This is the simulator's hot loop. Each obstacle only visits the beams inside its angular sector
+//! (`bearing ± asin(r / d)` of its bounding disc, then of each part), and every visit is an exact analytic
+//! ray–disc or ray–convex-polygon test; the walls are one ray–box exit per beam. DESIGN §6 measured the
+//! alternatives here for 12 obstacles: brute-force parry2d `cast_ray` 102 µs per scan, parry's BVH 23 µs,
+//! sector culling with parry 15 µs, sector culling with analytic tests 3.4 µs. parry2d stays the reference
+//! in the tests. The output is plain LaserScan geometry, so the simulator's scans go through exactly the
+//! same core observation code as a real robot's.
+
+use std::f64::consts::{PI, TAU};
+use std::ops::Range;
+
+use asyncshield_core::math::Pose;
+use asyncshield_core::scan::LaserScan;
+use rand::RngExt;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::StandardNormal;
+use serde::{Deserialize, Serialize};
+
+use crate::rng::{Stream, stream};
+use crate::world::{Disc, World};
+
+/// LiDAR knobs. Defaults: 144 beams over 360°, 0.05–10 m, 1 cm range noise, no dropouts, mounted at the
+/// base origin.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LidarConfig {
+    /// Number of beams.
+    pub beams: usize,
+    /// Field of view, radians, centred on the laser's x axis; `2π` is a full turn.
+    pub fov_rad: f64,
+    /// Readings below this are invalid (ROS `range_min`), metres.
+    pub range_min_m: f64,
+    /// Nothing is reported beyond this (ROS `range_max`), metres.
+    pub range_max_m: f64,
+    /// Standard deviation of the Gaussian range noise on every return, metres.
+    pub noise_std_m: f64,
+    /// Probability that a beam returns NaN (an invalid measurement, REP 117) instead of a range.
+    pub dropout_probability: f64,
+    /// Laser position ahead of the base origin, metres.
+    pub mount_x_m: f64,
+    /// Laser position left of the base origin, metres.
+    pub mount_y_m: f64,
+    /// Laser heading relative to the base, radians.
+    pub mount_yaw_rad: f64,
+}
+
+impl Default for LidarConfig {
+    fn default() -> Self {
+        Self {
+            beams: 144,
+            fov_rad: TAU,
+            range_min_m: 0.05,
+            range_max_m: 10.0,
+            noise_std_m: 0.01,
+            dropout_probability: 0.0,
+            mount_x_m: 0.0,
+            mount_y_m: 0.0,
+            mount_yaw_rad: 0.0,
+        }
+    }
+}
+
+/// Why a LiDAR configuration is unusable.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum LidarError {
+    /// A configuration value is out of range.
+    #[error("lidar config `{key}` {reason}")]
+    InvalidConfig {
+        /// The TOML key.
+        key: &'static str,
+        /// What is wrong with it.
+        reason: &'static str,
+    },
+}
+
+/// A simulated LiDAR with its own noise stream ([`Stream::Lidar`]).
+#[derive(Debug, Clone)]
+pub struct Lidar {
+    config: LidarConfig,
+    mount: Pose,
+    angle_min_rad: f64,
+    increment_rad: f64,
+    /// Beam directions in the laser frame.
+    directions: Vec<(f64, f64)>,
+    /// Per-scan world-frame beam directions (scratch).
+    world_directions: Vec<(f64, f64)>,
+    /// Per-scan exact ranges in f64 (scratch).
+    scratch: Vec<f64>,
+    rng: ChaCha8Rng,
+}
+
+impl Lidar {
+    /// A LiDAR whose noise and dropouts draw from `Stream::Lidar` of `seed`.
+    ///
+    /// Beams sit at the centres of `beams` equal sectors of the field of view: beam `k` points at
+    /// `-fov/2 + (k + ½)·fov/beams`, so with the defaults beam `k` is exactly observation bin `k`.
+    ///
+    /// # Errors
+    /// [`LidarError::InvalidConfig`] naming the offending key.
+    pub fn new(config: LidarConfig, seed: u64) -> Result<Self, LidarError> {
+        let bad = |key: &'static str, reason: &'static str| Err(LidarError::InvalidConfig { key, reason });
+        if config.beams == 0 || config.beams > asyncshield_core::scan::MAX_BEAMS {
+            return bad("beams", "must be between 1 and 65536");
+        }
+        if !(config.fov_rad.is_finite() && config.fov_rad > 0.0 && config.fov_rad <= TAU) {
+            return bad("fov_rad", "must be in (0, 2π]");
+        }
+        if !(config.range_min_m.is_finite() && config.range_min_m >= 0.0) {
+            return bad("range_min_m", "must be non-negative and finite");
+        }
+        if !(config.range_max_m.is_finite() && config.range_max_m > config.range_min_m) {
+            return bad("range_max_m", "must be finite and above range_min_m");
+        }
+        if !(config.noise_std_m.is_finite() && config.noise_std_m >= 0.0) {
+            return bad("noise_std_m", "must be non-negative and finite");
+        }
+        if !(0.0..=1.0).contains(&config.dropout_probability) {
+            return bad("dropout_probability", "must be in [0, 1]");
+        }
+        if ![config.mount_x_m, config.mount_y_m, config.mount_yaw_rad].iter().all(|v| v.is_finite()) {
+            return bad("mount_x_m", "mount pose must be finite");
+        }
+        let increment_rad = config.fov_rad / config.beams as f64;
+        let angle_min_rad = -0.5 * config.fov_rad + 0.5 * increment_rad;
+        let directions = (0..config.beams)
+            .map(|k| {
+                let a = angle_min_rad + k as f64 * increment_rad;
+                (a.cos(), a.sin())
+            })
+            .collect();
+        Ok(Self {
+            mount: asyncshield_core::math::pose(config.mount_x_m, config.mount_y_m, config.mount_yaw_rad),
+            angle_min_rad,
+            increment_rad,
+            directions,
+            world_directions: vec![(0.0, 0.0); config.beams],
+            scratch: vec![0.0; config.beams],
+            rng: stream(seed, Stream::Lidar),
+            config,
+        })
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &LidarConfig {
+        &self.config
+    }
+
+    /// Number of beams (the length `scan` expects).
+    pub fn beams(&self) -> usize {
+        self.config.beams
+    }
+
+    /// The laser's pose in the base frame.
+    pub fn mount(&self) -> Pose {
+        self.mount
+    }
+
+    /// The scan `ranges` as the core's ROS LaserScan view (angles in the laser frame, plus the mount).
+    pub fn laser_scan<'a>(&self, ranges: &'a [f32]) -> LaserScan<'a> {
+        LaserScan {
+            angle_min_rad: self.angle_min_rad as f32,
+            angle_max_rad: (self.angle_min_rad + (self.config.beams - 1) as f64 * self.increment_rad) as f32,
+            angle_increment_rad: self.increment_rad as f32,
+            range_min_m: self.config.range_min_m as f32,
+            range_max_m: self.config.range_max_m as f32,
+            ranges,
+            mount: self.mount,
+        }
+    }
+
+    /// Scans `world` from a robot whose base is at `base` (world frame), writing one range per beam.
+    ///
+    /// Ranges are metres from the laser; `+inf` means no return within `range_max_m`, NaN a dropout.
+    /// Allocates nothing.
+    ///
+    /// # Panics
+    /// When `ranges.len() != self.beams()` (a programming error in the caller).
+    pub fn scan(&mut self, world: &World, base: &Pose, ranges: &mut [f32]) {
+        assert_eq!(ranges.len(), self.config.beams, "one range per beam");
+        let laser = base * self.mount;
+        self.trace(world, &laser);
+        let range_max = self.config.range_max_m;
+        let noisy = self.config.noise_std_m > 0.0;
+        let dropouts = self.config.dropout_probability > 0.0;
+        for (out, &exact) in ranges.iter_mut().zip(&self.scratch) {
+            let mut range = exact;
+            if noisy {
+                let n: f64 = self.rng.sample(StandardNormal);
+                range = (range + self.config.noise_std_m * n).max(0.0);
+            }
+            *out = if dropouts && self.rng.random_bool(self.config.dropout_probability) {
+                f32::NAN
+            } else if range > range_max {
+                f32::INFINITY
+            } else {
+                range as f32
+            };
+        }
+    }
+
+    /// Exact ranges (no noise, no range limit) from the laser pose into `self.scratch`.
+    fn trace(&mut self, world: &World, laser: &Pose) {
+        let (ox, oy) = (laser.translation.x, laser.translation.y);
+        let yaw = laser.rotation.angle();
+        let (c, s) = (yaw.cos(), yaw.sin());
+        let bounds = world.bounds();
+        for ((world_dir, range), &(dx, dy)) in self.world_directions.iter_mut().zip(&mut self.scratch).zip(&self.directions) {
+            let dir = (c * dx - s * dy, s * dx + c * dy);
+            *world_dir = dir;
+            *range = bounds.ray_exit(ox, oy, dir.0, dir.1);
+        }
+        let range_max = self.config.range_max_m;
+        for obstacle in world.obstacles() {
+            let bound = obstacle.bound();
+            let Some(sector) = self.sector(&bound, ox, oy, yaw, range_max) else {
+                continue;
+            };
+            let parts = obstacle.placed();
+            let single = parts.len() == 1;
+            for part in parts {
+                // A single part's sector is the obstacle's; compound parts get their own, tighter one.
+                let part_sector = if single { Some(sector.clone()) } else { self.sector(&part.bound(), ox, oy, yaw, range_max) };
+                let Some(ranges) = part_sector else {
+                    continue;
+                };
+                for beam in ranges.into_iter().flatten() {
+                    let (dx, dy) = self.world_directions[beam];
+                    if let Some(t) = part.ray_entry(ox, oy, dx, dy, self.scratch[beam]) {
+                        self.scratch[beam] = t;
+                    }
+                }
+            }
+        }
+    }
+
+    /// The beams that can hit `disc` (at most two index ranges, the second for a sector that wraps past
+    /// the last beam), or `None` when the disc is out of range.
+    #[inline]
+    fn sector(&self, disc: &Disc, ox: f64, oy: f64, yaw: f64, range_max: f64) -> Option<[Range<usize>; 2]> {
+        let (px, py) = (disc.x - ox, disc.y - oy);
+        let d = px.hypot(py);
+        if d - disc.r > range_max {
+            return None;
+        }
+        if d <= disc.r {
+            return Some([0..self.config.beams, 0..0]);
+        }
+        // A hair of slack so a beam that grazes the disc exactly at the tangent is still tested.
+        let half = (disc.r / d).asin() + 1e-9;
+        // Sector start measured from beam 0, wrapped into [0, 2π).
+        let start = (py.atan2(px) - yaw - half - self.angle_min_rad).rem_euclid(TAU);
+        let end = start + 2.0 * half;
+        Some([self.beam_range(start, end), self.beam_range(start - TAU, end - TAU)])
+    }
+
+    /// Indices of the beams whose angle from beam 0 lies in `[lo, hi]`.
+    #[inline]
+    fn beam_range(&self, lo: f64, hi: f64) -> Range<usize> {
+        let first = (lo / self.increment_rad).ceil().max(0.0);
+        let last = (hi / self.increment_rad).floor().min(self.config.beams as f64 - 1.0);
+        if last < first { 0..0 } else { first as usize..last as usize + 1 }
+    }
+}
+
+/// The beam angles in the laser frame, for tests and plots.
+impl Lidar {
+    /// Angle of beam `k` in the laser frame, radians.
+    pub fn beam_angle_rad(&self, k: usize) -> f64 {
+        let a = self.angle_min_rad + k as f64 * self.increment_rad;
+        if a > PI { a - TAU } else { a }
+    }
+}

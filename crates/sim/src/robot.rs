@@ -1,0 +1,424 @@
+//! Robot dynamics: the randomised actuator of paper §IV-C, exact planar kinematics, and odometry.
+//!
+//! The policy must not learn one robot's dynamics, so every episode draws its own actuator: a first-order
+//! lag `τ`, acceleration and velocity limits, velocity-dependent Gaussian noise and an angular bias. Per
+//! axis and per control period the executed velocity follows the paper's Eq. 6 after acceleration limiting:
+//!
+//! ```text
+//! u      = v_prev + clip(v_cmd − v_prev, ±a_max·dt)          (acceleration limit)
+//! v_act  = clip(τ·u + (1 − τ)·v_prev + η,  ±v_max),   η ~ N(0, (σ·|u|)²)
+//! ```
+//!
+//! The angular bias `b_ω` is added to the executed yaw rate. Ground truth integrates the executed twist
+//! exactly (SE(2) exponential); odometry integrates what the wheels report (optionally with scale errors and
+//! a gyro bias), starting at the identity, so it drifts from ground truth the way a real robot's does.
+
+use asyncshield_core::controller::{Chassis, Command, Twist};
+use asyncshield_core::math::{Pose, pose};
+use rand::{Rng, RngExt};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::StandardNormal;
+use serde::{Deserialize, Serialize};
+
+use crate::chassis::ChassisSpec;
+use crate::rng::{Stream, stream};
+
+/// Per-episode actuator ranges; each episode draws one [`ActuatorParams`] from them.
+///
+/// Defaults are the paper's training randomisation (§IV-C): `τ ~ U(0.2, 0.9)`, `a_max ~ U(0.5, 1.5)` m/s²
+/// (a scale of the chassis' nominal acceleration limits, whose nominal linear value is 1.0 m/s² on the
+/// training unicycle), `σ ~ U(0.05, 0.20)`, `b_ω ~ U(−0.05, 0.05)` rad/s, nominal velocity limits.
+/// [`ActuatorRanges::paper_eval`] applies the evaluation's ±40 % to velocity and acceleration limits.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ActuatorRanges {
+    /// First-order lag coefficient per nominal control period, `[lo, hi]`.
+    pub lag_tau: [f64; 2],
+    /// Factor on every nominal acceleration limit (linear, yaw, steering rate), `[lo, hi]`.
+    pub accel_limit_scale: [f64; 2],
+    /// Factor on every nominal velocity limit (speed, yaw rate), `[lo, hi]`.
+    pub velocity_limit_scale: [f64; 2],
+    /// Relative standard deviation of the velocity noise, `[lo, hi]`.
+    pub noise_sigma: [f64; 2],
+    /// Systematic yaw-rate bias, rad/s, `[lo, hi]`.
+    pub angular_bias_radps: [f64; 2],
+    /// The control period `τ` and `σ` refer to, seconds; other step lengths rescale `τ` so the lag's time
+    /// constant is the same.
+    pub nominal_period_s: f64,
+}
+
+impl Default for ActuatorRanges {
+    fn default() -> Self {
+        Self {
+            lag_tau: [0.2, 0.9],
+            accel_limit_scale: [0.5, 1.5],
+            velocity_limit_scale: [1.0, 1.0],
+            noise_sigma: [0.05, 0.20],
+            angular_bias_radps: [-0.05, 0.05],
+            nominal_period_s: 0.05,
+        }
+    }
+}
+
+impl ActuatorRanges {
+    /// The paper's training randomisation (§IV-C).
+    pub fn paper_train() -> Self {
+        Self::default()
+    }
+
+    /// The paper's evaluation (§V-A): ±40 % on velocity and acceleration limits; lag, noise and bias keep
+    /// the training ranges.
+    pub fn paper_eval() -> Self {
+        Self { accel_limit_scale: [0.6, 1.4], velocity_limit_scale: [0.6, 1.4], ..Self::default() }
+    }
+
+    /// A perfect actuator: no lag (`τ = 1`), nominal limits, no noise, no bias.
+    pub fn ideal() -> Self {
+        Self {
+            lag_tau: [1.0, 1.0],
+            accel_limit_scale: [1.0, 1.0],
+            velocity_limit_scale: [1.0, 1.0],
+            noise_sigma: [0.0, 0.0],
+            angular_bias_radps: [0.0, 0.0],
+            nominal_period_s: 0.05,
+        }
+    }
+
+    /// Checks every range; the error names the key.
+    ///
+    /// # Errors
+    /// [`RobotError::InvalidConfig`] for an empty, non-finite or out-of-domain range.
+    pub fn validate(&self) -> Result<(), RobotError> {
+        let check = |key: &'static str, [lo, hi]: [f64; 2], min: f64, max: f64| {
+            if lo.is_finite() && hi.is_finite() && min <= lo && lo <= hi && hi <= max {
+                Ok(())
+            } else {
+                Err(RobotError::InvalidConfig { key, reason: "must be an increasing finite range within its domain" })
+            }
+        };
+        check("lag_tau", self.lag_tau, f64::MIN_POSITIVE, 1.0)?;
+        check("accel_limit_scale", self.accel_limit_scale, f64::MIN_POSITIVE, f64::MAX)?;
+        check("velocity_limit_scale", self.velocity_limit_scale, f64::MIN_POSITIVE, f64::MAX)?;
+        check("noise_sigma", self.noise_sigma, 0.0, f64::MAX)?;
+        check("angular_bias_radps", self.angular_bias_radps, f64::MIN, f64::MAX)?;
+        if !(self.nominal_period_s.is_finite() && self.nominal_period_s > 0.0) {
+            return Err(RobotError::InvalidConfig { key: "nominal_period_s", reason: "must be positive and finite" });
+        }
+        Ok(())
+    }
+
+    /// Draws one episode's actuator.
+    pub fn sample(&self, rng: &mut impl Rng) -> ActuatorParams {
+        ActuatorParams {
+            lag_tau: uniform(rng, self.lag_tau),
+            accel_limit_scale: uniform(rng, self.accel_limit_scale),
+            velocity_limit_scale: uniform(rng, self.velocity_limit_scale),
+            noise_sigma: uniform(rng, self.noise_sigma),
+            angular_bias_radps: uniform(rng, self.angular_bias_radps),
+            nominal_period_s: self.nominal_period_s,
+        }
+    }
+}
+
+/// One episode's actuator, drawn from [`ActuatorRanges`].
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ActuatorParams {
+    /// First-order lag coefficient per nominal period (1 = no lag).
+    pub lag_tau: f64,
+    /// Factor on the nominal acceleration limits.
+    pub accel_limit_scale: f64,
+    /// Factor on the nominal velocity limits.
+    pub velocity_limit_scale: f64,
+    /// Relative standard deviation of the velocity noise.
+    pub noise_sigma: f64,
+    /// Yaw-rate bias, rad/s.
+    pub angular_bias_radps: f64,
+    /// Control period the lag refers to, seconds.
+    pub nominal_period_s: f64,
+}
+
+/// Odometry error ranges; each episode draws its errors uniformly from `±` these. Default: exact
+/// odometry (executed velocities integrated without error).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct OdometryConfig {
+    /// Largest relative error of the reported linear velocity (wheel slip, wrong wheel radius).
+    pub linear_scale_error: f64,
+    /// Largest relative error of the reported yaw rate (wrong track width).
+    pub angular_scale_error: f64,
+    /// Largest gyro bias added to the reported yaw rate, rad/s (heading drift).
+    pub yaw_rate_bias_radps: f64,
+}
+
+/// What the robot reports: pose in the odometry frame (identity at the start) and its body twist.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Odometry {
+    /// Pose in the odometry frame.
+    pub pose: Pose,
+    /// Reported body twist (base frame).
+    pub twist: Twist,
+}
+
+/// Why a robot could not be built or a command was refused.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum RobotError {
+    /// A configuration value is out of range.
+    #[error("actuator config `{key}` {reason}")]
+    InvalidConfig {
+        /// The TOML key.
+        key: &'static str,
+        /// What is wrong with it.
+        reason: &'static str,
+    },
+    /// The command has a non-finite field or a non-positive wheelbase; the robot executed a stop instead.
+    #[error("refused a non-finite command; executing a stop")]
+    NonFiniteCommand,
+    /// The command is for another chassis family; the robot executed a stop instead.
+    #[error("command does not match the chassis; executing a stop")]
+    WrongChassis,
+    /// The step length is not positive and finite; nothing moved.
+    #[error("step length {dt_s} s is not positive and finite")]
+    InvalidStep {
+        /// The refused step length.
+        dt_s: f64,
+    },
+}
+
+/// The executed (actuator) state per chassis family.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Executed {
+    Unicycle { v_mps: f64, omega_radps: f64 },
+    Holonomic { vx_mps: f64, vy_mps: f64, omega_radps: f64 },
+    Ackermann { v_mps: f64, steering_rad: f64 },
+}
+
+/// A simulated robot: actuator state, ground truth and odometry.
+#[derive(Debug, Clone)]
+pub struct Robot {
+    spec: ChassisSpec,
+    params: ActuatorParams,
+    /// The chassis limits after the episode's scaling.
+    limits: Chassis,
+    executed: Executed,
+    ground_truth: Pose,
+    odometry: Odometry,
+    odometry_errors: [f64; 3],
+    noise_rng: ChaCha8Rng,
+}
+
+impl Robot {
+    /// A robot at `start` (world frame), at rest, with this episode's actuator and odometry errors.
+    /// Actuator noise draws from [`Stream::ActuatorNoise`] of `seed`, odometry errors from
+    /// [`Stream::Odometry`].
+    pub fn new(spec: ChassisSpec, params: ActuatorParams, odometry: OdometryConfig, start: Pose, seed: u64) -> Self {
+        let limits = scaled_limits(&spec.limits, &params);
+        let executed = match spec.limits {
+            Chassis::Unicycle(_) => Executed::Unicycle { v_mps: 0.0, omega_radps: 0.0 },
+            Chassis::Holonomic(_) => Executed::Holonomic { vx_mps: 0.0, vy_mps: 0.0, omega_radps: 0.0 },
+            Chassis::Ackermann(_) => Executed::Ackermann { v_mps: 0.0, steering_rad: 0.0 },
+        };
+        let mut odometry_rng = stream(seed, Stream::Odometry);
+        let mut symmetric = |max: f64| if max > 0.0 { odometry_rng.random_range(-max..=max) } else { 0.0 };
+        let odometry_errors = [
+            symmetric(odometry.linear_scale_error),
+            symmetric(odometry.angular_scale_error),
+            symmetric(odometry.yaw_rate_bias_radps),
+        ];
+        Self {
+            spec,
+            params,
+            limits,
+            executed,
+            ground_truth: start,
+            odometry: Odometry { pose: Pose::identity(), twist: Twist::default() },
+            odometry_errors,
+            noise_rng: stream(seed, Stream::ActuatorNoise),
+        }
+    }
+
+    /// The chassis.
+    pub fn spec(&self) -> &ChassisSpec {
+        &self.spec
+    }
+
+    /// This episode's actuator.
+    pub fn params(&self) -> &ActuatorParams {
+        &self.params
+    }
+
+    /// The limits the actuator enforces this episode (nominal limits × the episode's scales).
+    pub fn limits(&self) -> &Chassis {
+        &self.limits
+    }
+
+    /// True pose in the world frame (for metrics and collision, never for the methods).
+    pub fn ground_truth(&self) -> Pose {
+        self.ground_truth
+    }
+
+    /// The executed body twist (what the robot actually does, bias included).
+    pub fn executed_twist(&self) -> Twist {
+        self.twist_of(self.executed)
+    }
+
+    /// What the robot reports.
+    pub fn odometry(&self) -> Odometry {
+        self.odometry
+    }
+
+    /// Runs the actuator for one step of `dt_s` seconds on `command` and moves the robot.
+    ///
+    /// A non-finite command or one for another chassis is refused: the robot executes the standstill
+    /// command for this step (decelerating within its limits) and the error says why. A bad `dt_s` moves
+    /// nothing.
+    ///
+    /// # Errors
+    /// [`RobotError::NonFiniteCommand`], [`RobotError::WrongChassis`] or [`RobotError::InvalidStep`].
+    pub fn apply(&mut self, command: &Command, dt_s: f64) -> Result<(), RobotError> {
+        if !(dt_s.is_finite() && dt_s > 0.0) {
+            return Err(RobotError::InvalidStep { dt_s });
+        }
+        let matches = matches!(
+            (command, &self.limits),
+            (Command::Unicycle { .. }, Chassis::Unicycle(_))
+                | (Command::Holonomic { .. }, Chassis::Holonomic(_))
+                | (Command::Ackermann { .. }, Chassis::Ackermann(_))
+        );
+        let verdict = if !command.is_finite() {
+            Err(RobotError::NonFiniteCommand)
+        } else if !matches {
+            Err(RobotError::WrongChassis)
+        } else {
+            Ok(())
+        };
+        let command = if verdict.is_ok() { *command } else { self.limits.zero_command() };
+        self.actuate(&command, dt_s);
+        let twist = self.executed_twist();
+        self.ground_truth *= exp_twist(&twist, dt_s);
+        let [linear_error, angular_error, gyro_bias] = self.odometry_errors;
+        let reported = Twist {
+            vx_mps: twist.vx_mps * (1.0 + linear_error),
+            vy_mps: twist.vy_mps * (1.0 + linear_error),
+            omega_radps: twist.omega_radps * (1.0 + angular_error) + gyro_bias,
+        };
+        self.odometry.pose *= exp_twist(&reported, dt_s);
+        self.odometry.twist = reported;
+        verdict
+    }
+
+    fn actuate(&mut self, command: &Command, dt_s: f64) {
+        let p = self.params;
+        // Same time constant at any step length: (1 − τ_dt) = (1 − τ)^(dt / nominal).
+        let tau = 1.0 - (1.0 - p.lag_tau).powf(dt_s / p.nominal_period_s);
+        let sigma = p.noise_sigma;
+        let rng = &mut self.noise_rng;
+        let mut lag = |previous: f64, stepped: f64, max: f64| {
+            let noise: f64 = if sigma > 0.0 { rng.sample::<f64, _>(StandardNormal) * sigma * stepped.abs() } else { 0.0 };
+            (tau * stepped + (1.0 - tau) * previous + noise).clamp(-max, max)
+        };
+        let towards = |previous: f64, target: f64, max_step: f64| previous + (target - previous).clamp(-max_step, max_step);
+        self.executed = match (self.executed, *command, self.limits) {
+            (Executed::Unicycle { v_mps, omega_radps }, Command::Unicycle { v_mps: v_cmd, omega_radps: w_cmd }, Chassis::Unicycle(l)) => {
+                Executed::Unicycle {
+                    v_mps: lag(v_mps, towards(v_mps, v_cmd, l.max_accel_mps2 * dt_s), l.max_speed_mps),
+                    omega_radps: lag(omega_radps, towards(omega_radps, w_cmd, l.max_yaw_accel_radps2 * dt_s), l.max_yaw_rate_radps),
+                }
+            }
+            (
+                Executed::Holonomic { vx_mps, vy_mps, omega_radps },
+                Command::Holonomic { vx_mps: x_cmd, vy_mps: y_cmd, omega_radps: w_cmd },
+                Chassis::Holonomic(l),
+            ) => {
+                // The acceleration limit bounds the change of the planar velocity vector.
+                let (dx, dy) = (x_cmd - vx_mps, y_cmd - vy_mps);
+                let change = dx.hypot(dy);
+                let allowed = l.max_accel_mps2 * dt_s;
+                let k = if change > allowed { allowed / change } else { 1.0 };
+                let (mut x, mut y) = (lag(vx_mps, vx_mps + k * dx, l.max_speed_mps), lag(vy_mps, vy_mps + k * dy, l.max_speed_mps));
+                let speed = x.hypot(y);
+                if speed > l.max_speed_mps {
+                    (x, y) = (x * l.max_speed_mps / speed, y * l.max_speed_mps / speed);
+                }
+                Executed::Holonomic {
+                    vx_mps: x,
+                    vy_mps: y,
+                    omega_radps: lag(omega_radps, towards(omega_radps, w_cmd, l.max_yaw_accel_radps2 * dt_s), l.max_yaw_rate_radps),
+                }
+            }
+            (
+                Executed::Ackermann { v_mps, steering_rad },
+                Command::Ackermann { v_mps: v_cmd, steering_rad: s_cmd, .. },
+                Chassis::Ackermann(l),
+            ) => {
+                let max_steer = l.max_steering_rad();
+                let steer = towards(steering_rad, s_cmd.clamp(-max_steer, max_steer), l.max_steering_rate_radps * dt_s);
+                Executed::Ackermann {
+                    v_mps: lag(v_mps, towards(v_mps, v_cmd, l.max_accel_mps2 * dt_s), l.max_speed_mps),
+                    // The steering servo lags like the drive but carries no velocity noise.
+                    steering_rad: (tau * steer + (1.0 - tau) * steering_rad).clamp(-max_steer, max_steer),
+                }
+            }
+            _ => unreachable!("apply only passes commands of the robot's own chassis"),
+        };
+    }
+
+    fn twist_of(&self, executed: Executed) -> Twist {
+        let bias = self.params.angular_bias_radps;
+        match (executed, self.limits) {
+            (Executed::Unicycle { v_mps, omega_radps }, _) => Twist { vx_mps: v_mps, vy_mps: 0.0, omega_radps: omega_radps + bias },
+            (Executed::Holonomic { vx_mps, vy_mps, omega_radps }, _) => Twist { vx_mps, vy_mps, omega_radps: omega_radps + bias },
+            (Executed::Ackermann { v_mps, steering_rad }, Chassis::Ackermann(l)) => Twist {
+                vx_mps: v_mps,
+                vy_mps: 0.0,
+                // A car cannot yaw standing still: its bias (a steering offset) scales with speed.
+                omega_radps: v_mps * steering_rad.tan() / l.wheelbase_m + bias * v_mps.abs() / l.max_speed_mps,
+            },
+            (Executed::Ackermann { .. }, _) => unreachable!("Ackermann state only exists on an Ackermann chassis"),
+        }
+    }
+}
+
+/// The chassis limits with the episode's velocity and acceleration scales applied.
+fn scaled_limits(nominal: &Chassis, p: &ActuatorParams) -> Chassis {
+    let (v, a) = (p.velocity_limit_scale, p.accel_limit_scale);
+    match *nominal {
+        Chassis::Unicycle(mut l) => {
+            l.max_speed_mps *= v;
+            l.max_yaw_rate_radps *= v;
+            l.max_accel_mps2 *= a;
+            l.max_yaw_accel_radps2 *= a;
+            Chassis::Unicycle(l)
+        }
+        Chassis::Holonomic(mut l) => {
+            l.max_speed_mps *= v;
+            l.max_yaw_rate_radps *= v;
+            l.max_accel_mps2 *= a;
+            l.max_yaw_accel_radps2 *= a;
+            Chassis::Holonomic(l)
+        }
+        Chassis::Ackermann(mut l) => {
+            l.max_speed_mps *= v;
+            l.max_accel_mps2 *= a;
+            l.max_steering_rate_radps *= a;
+            Chassis::Ackermann(l)
+        }
+    }
+}
+
+/// The pose change of holding body twist `t` for `dt_s` seconds (SE(2) exponential).
+fn exp_twist(t: &Twist, dt_s: f64) -> Pose {
+    let theta = t.omega_radps * dt_s;
+    let (vx, vy) = (t.vx_mps * dt_s, t.vy_mps * dt_s);
+    // sin θ / θ and (1 − cos θ) / θ, by series near zero.
+    let (a, b) = if theta.abs() < 1e-6 {
+        (1.0 - theta * theta / 6.0, 0.5 * theta)
+    } else {
+        (theta.sin() / theta, (1.0 - theta.cos()) / theta)
+    };
+    pose(a * vx - b * vy, b * vx + a * vy, theta)
+}
+
+fn uniform(rng: &mut impl Rng, [lo, hi]: [f64; 2]) -> f64 {
+    if hi > lo { rng.random_range(lo..hi) } else { lo }
+}

@@ -1,0 +1,228 @@
+//! World-frame copies of obstacle parts with exact analytic ray and point queries.
+//!
+//! The LiDAR, the occupancy grid and the collision prefilter ask the same two questions many thousand times
+//! per step: where does a ray first enter a part, and how far is a point from it. Answering them on a cached
+//! world-frame copy (discs, and polygons as half-planes) avoids transforming geometry per query; dynamic
+//! obstacles refresh their copy in place after every move, without allocating.
+
+use asyncshield_core::math::{Point, Pose};
+
+use super::shape::Part;
+
+/// A disc in the world frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Disc {
+    /// Centre x in metres.
+    pub x: f64,
+    /// Centre y in metres.
+    pub y: f64,
+    /// Radius in metres.
+    pub r: f64,
+}
+
+impl Disc {
+    /// Whether two discs overlap (touching counts).
+    pub fn overlaps(&self, other: &Disc) -> bool {
+        let (dx, dy) = (self.x - other.x, self.y - other.y);
+        let reach = self.r + other.r;
+        dx * dx + dy * dy <= reach * reach
+    }
+
+    /// Distance from the disc's boundary to `p`, zero inside.
+    pub fn distance_to(&self, p: &Point) -> f64 {
+        ((p.x - self.x).hypot(p.y - self.y) - self.r).max(0.0)
+    }
+}
+
+/// The half-plane `nx·x + ny·y ≤ offset` bounding one polygon edge (unit outward normal).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct HalfPlane {
+    nx: f64,
+    ny: f64,
+    offset: f64,
+}
+
+/// One convex part of an obstacle, placed in the world frame.
+#[derive(Debug, Clone, PartialEq)]
+pub(crate) enum PlacedPart {
+    Circle(Disc),
+    Polygon { bound: Disc, vertices: Vec<Point>, planes: Vec<HalfPlane> },
+}
+
+impl PlacedPart {
+    /// The part `part` of a body at `pose`.
+    pub(crate) fn new(part: &Part, pose: &Pose) -> Self {
+        let mut placed = match part {
+            Part::Circle { .. } => Self::Circle(Disc { x: 0.0, y: 0.0, r: 0.0 }),
+            Part::Polygon { vertices } => Self::Polygon {
+                bound: Disc { x: 0.0, y: 0.0, r: 0.0 },
+                vertices: vertices.clone(),
+                planes: vec![HalfPlane { nx: 0.0, ny: 0.0, offset: 0.0 }; vertices.len()],
+            },
+        };
+        placed.update(part, pose);
+        placed
+    }
+
+    /// Re-places the same part at a new body pose, reusing the buffers.
+    pub(crate) fn update(&mut self, part: &Part, pose: &Pose) {
+        match (self, part) {
+            (Self::Circle(disc), Part::Circle { center, radius_m }) => {
+                let c = pose * center;
+                *disc = Disc { x: c.x, y: c.y, r: *radius_m };
+            }
+            (Self::Polygon { bound, vertices, planes }, Part::Polygon { vertices: body }) => {
+                for (world, local) in vertices.iter_mut().zip(body) {
+                    *world = pose * local;
+                }
+                let n = vertices.len();
+                let (mut cx, mut cy) = (0.0, 0.0);
+                for (i, plane) in planes.iter_mut().enumerate() {
+                    let (a, b) = (vertices[i], vertices[(i + 1) % n]);
+                    let (ex, ey) = (b.x - a.x, b.y - a.y);
+                    let length = ex.hypot(ey);
+                    // Counter-clockwise vertices: the outward normal is the edge turned clockwise.
+                    let (nx, ny) = (ey / length, -ex / length);
+                    *plane = HalfPlane { nx, ny, offset: nx * a.x + ny * a.y };
+                    cx += a.x;
+                    cy += a.y;
+                }
+                let (cx, cy) = (cx / n as f64, cy / n as f64);
+                let r = vertices.iter().map(|v| (v.x - cx).hypot(v.y - cy)).fold(0.0, f64::max);
+                *bound = Disc { x: cx, y: cy, r };
+            }
+            _ => unreachable!("a placed part is always updated from the part it was made from"),
+        }
+    }
+
+    /// A disc containing the part.
+    pub(crate) fn bound(&self) -> Disc {
+        match self {
+            Self::Circle(disc) => *disc,
+            Self::Polygon { bound, .. } => *bound,
+        }
+    }
+
+    /// World-frame vertices of a polygon part (empty for a circle).
+    pub(crate) fn vertices(&self) -> &[Point] {
+        match self {
+            Self::Circle(_) => &[],
+            Self::Polygon { vertices, .. } => vertices,
+        }
+    }
+
+    /// Distance along the unit ray `o + t·d` to where it first enters the part, if that is below `best`.
+    ///
+    /// A ray starting inside the part hits at `t = 0`.
+    #[inline]
+    pub(crate) fn ray_entry(&self, ox: f64, oy: f64, dx: f64, dy: f64, best: f64) -> Option<f64> {
+        match self {
+            Self::Circle(disc) => {
+                let (px, py) = (disc.x - ox, disc.y - oy);
+                let along = px * dx + py * dy;
+                let outside = px * px + py * py - disc.r * disc.r;
+                if outside <= 0.0 {
+                    return Some(0.0);
+                }
+                let discriminant = along * along - outside;
+                if along <= 0.0 || discriminant < 0.0 {
+                    return None;
+                }
+                let t = along - discriminant.sqrt();
+                (t < best).then_some(t)
+            }
+            Self::Polygon { planes, .. } => {
+                // Cyrus–Beck clipping of the segment [0, best] against every half-plane.
+                let (mut enter, mut exit) = (0.0f64, best);
+                for plane in planes {
+                    let rate = plane.nx * dx + plane.ny * dy;
+                    let slack = plane.offset - (plane.nx * ox + plane.ny * oy);
+                    if rate > 0.0 {
+                        exit = exit.min(slack / rate);
+                    } else if rate < 0.0 {
+                        enter = enter.max(slack / rate);
+                    } else if slack < 0.0 {
+                        return None;
+                    }
+                    if enter > exit {
+                        return None;
+                    }
+                }
+                (enter < best).then_some(enter)
+            }
+        }
+    }
+
+    /// Euclidean distance from `p` to the part, zero inside.
+    pub(crate) fn distance_to(&self, p: &Point) -> f64 {
+        match self {
+            Self::Circle(disc) => disc.distance_to(p),
+            Self::Polygon { vertices, planes, .. } => {
+                let outside = planes.iter().map(|h| h.nx * p.x + h.ny * p.y - h.offset).fold(f64::MIN, f64::max);
+                if outside <= 0.0 {
+                    return 0.0;
+                }
+                let n = vertices.len();
+                (0..n).map(|i| segment_distance(p, &vertices[i], &vertices[(i + 1) % n])).fold(f64::MAX, f64::min)
+            }
+        }
+    }
+
+    /// Whether `p` lies within `radius_m` of the part; cheaper than [`Self::distance_to`] when far.
+    pub(crate) fn is_within(&self, p: &Point, radius_m: f64) -> bool {
+        if let Self::Polygon { planes, .. } = self {
+            // The signed distance is at least the largest half-plane excess.
+            if planes.iter().any(|h| h.nx * p.x + h.ny * p.y - h.offset > radius_m) {
+                return false;
+            }
+        }
+        self.distance_to(p) <= radius_m
+    }
+}
+
+/// Distance from `p` to the segment `[a, b]`.
+pub(crate) fn segment_distance(p: &Point, a: &Point, b: &Point) -> f64 {
+    let (ex, ey) = (b.x - a.x, b.y - a.y);
+    let (px, py) = (p.x - a.x, p.y - a.y);
+    let length2 = ex * ex + ey * ey;
+    let t = if length2 > 0.0 { ((px * ex + py * ey) / length2).clamp(0.0, 1.0) } else { 0.0 };
+    (px - t * ex).hypot(py - t * ey)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::world::shape::rectangle;
+    use approx::assert_relative_eq;
+    use asyncshield_core::math::pose;
+
+    fn unit_box_at(x: f64, y: f64) -> PlacedPart {
+        PlacedPart::new(&Part::Polygon { vertices: rectangle(-0.5, 0.5, -0.5, 0.5) }, &pose(x, y, 0.0))
+    }
+
+    #[test]
+    fn ray_enters_box_and_circle_where_expected() {
+        let square = unit_box_at(3.0, 0.0);
+        assert_relative_eq!(square.ray_entry(0.0, 0.0, 1.0, 0.0, 10.0).unwrap(), 2.5, epsilon = 1e-12);
+        assert!(square.ray_entry(0.0, 0.0, -1.0, 0.0, 10.0).is_none());
+        assert!(square.ray_entry(0.0, 0.0, 1.0, 0.0, 2.0).is_none(), "farther than best");
+        assert_eq!(square.ray_entry(3.0, 0.0, 0.0, 1.0, 10.0), Some(0.0), "inside");
+        let circle = PlacedPart::new(&Part::Circle { center: Point::new(1.0, 0.0), radius_m: 1.0 }, &pose(3.0, 0.0, 0.0));
+        assert_relative_eq!(circle.ray_entry(0.0, 0.0, 1.0, 0.0, 10.0).unwrap(), 3.0, epsilon = 1e-12);
+        let diagonal = std::f64::consts::FRAC_1_SQRT_2;
+        assert!(circle.ray_entry(0.0, 0.0, diagonal, diagonal, 10.0).is_none());
+    }
+
+    #[test]
+    fn point_distance_to_a_rotated_box() {
+        let square =
+            PlacedPart::new(&Part::Polygon { vertices: rectangle(-0.5, 0.5, -0.5, 0.5) }, &pose(0.0, 0.0, 0.3));
+        assert_eq!(square.distance_to(&Point::new(0.1, 0.1)), 0.0);
+        // A corner of the rotated box, moved outward along its diagonal by 1 m.
+        let corner = pose(0.0, 0.0, 0.3) * Point::new(0.5, 0.5);
+        let away = Point::from(corner.coords * (1.0 + 1.0 / corner.coords.norm()));
+        assert_relative_eq!(square.distance_to(&away), 1.0, epsilon = 1e-12);
+        assert!(square.is_within(&away, 1.0 + 1e-9));
+        assert!(!square.is_within(&away, 0.99));
+    }
+}
