@@ -112,6 +112,31 @@ impl Command {
         }
     }
 
+    /// The same kind of command at standstill (steering centred; an invalid wheelbase becomes 1 m so the
+    /// result is always finite).
+    pub fn stopped(&self) -> Command {
+        match *self {
+            Command::Unicycle { .. } => Command::Unicycle {
+                v_mps: 0.0,
+                omega_radps: 0.0,
+            },
+            Command::Holonomic { .. } => Command::Holonomic {
+                vx_mps: 0.0,
+                vy_mps: 0.0,
+                omega_radps: 0.0,
+            },
+            Command::Ackermann { wheelbase_m, .. } => Command::Ackermann {
+                v_mps: 0.0,
+                steering_rad: 0.0,
+                wheelbase_m: if wheelbase_m.is_finite() && wheelbase_m > 0.0 {
+                    wheelbase_m
+                } else {
+                    1.0
+                },
+            },
+        }
+    }
+
     /// Whether every field is finite.
     pub fn is_finite(&self) -> bool {
         match *self {

@@ -141,29 +141,8 @@ pub fn govern(config: &GovernorConfig, command: &Command, obstacles: &[Point]) -
         reason,
     };
     if !command.is_finite() {
-        let stop = Command::Unicycle {
-            v_mps: 0.0,
-            omega_radps: 0.0,
-        };
-        let stop = match *command {
-            Command::Unicycle { .. } => stop,
-            Command::Holonomic { .. } => Command::Holonomic {
-                vx_mps: 0.0,
-                vy_mps: 0.0,
-                omega_radps: 0.0,
-            },
-            Command::Ackermann { wheelbase_m, .. } => Command::Ackermann {
-                v_mps: 0.0,
-                steering_rad: 0.0,
-                wheelbase_m: if wheelbase_m.is_finite() && wheelbase_m > 0.0 {
-                    wheelbase_m
-                } else {
-                    1.0
-                },
-            },
-        };
         return GovernorOutcome {
-            command: stop,
+            command: command.stopped(),
             scale: 0.0,
             free_arc_m: None,
             reason: GovernorReason::NonFiniteCommand,
@@ -183,9 +162,11 @@ pub fn govern(config: &GovernorConfig, command: &Command, obstacles: &[Point]) -
     let stopping_m =
         speed_mps * config.reaction_time_s + speed_mps * speed_mps / (2.0 * a) + config.margin_m;
     let horizon_m = (speed_mps * config.horizon_s).max(stopping_m);
+    // Arc length is at least the straight distance, so farther points cannot be touched within the horizon.
+    let reach2 = (horizon_m + config.footprint_radius_m).powi(2);
     let free_arc_m = obstacles
         .iter()
-        .filter(|p| p.x.is_finite() && p.y.is_finite())
+        .filter(|p| p.coords.norm_squared() <= reach2)
         .filter_map(|&p| arc_contact_m(direction, curvature_per_m, p, config.footprint_radius_m))
         .filter(|&s| s <= horizon_m)
         .min_by(f64::total_cmp);

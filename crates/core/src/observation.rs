@@ -91,19 +91,18 @@ pub fn lidar_bins(
     scan.validate()?;
     // f64::INFINITY = "some beam saw nothing", NaN = "no valid beam yet".
     let mut nearest = [f64::NAN; LIDAR_BINS];
-    let (mount_x, mount_y) = (scan.mount.translation.x, scan.mount.translation.y);
-    let mount_yaw = scan.mount.rotation.angle();
-    for (angle, reading) in scan.readings() {
+    let origin = scan.mount.translation.vector;
+    for (direction, reading) in scan.beams_in_base() {
         let (distance, heading) = match reading {
             Reading::Invalid => continue,
-            Reading::Nothing => (f64::INFINITY, mount_yaw + angle),
+            Reading::Nothing => (f64::INFINITY, direction.y.atan2(direction.x)),
             Reading::Hit(range) => {
-                let beam = mount_yaw + angle;
-                let (x, y) = (mount_x + range * beam.cos(), mount_y + range * beam.sin());
-                (x.hypot(y), y.atan2(x))
+                let point = origin + direction * range;
+                (point.norm(), point.y.atan2(point.x))
             }
         };
-        let bin = &mut nearest[bin_index(crate::math::normalize_yaw(heading))];
+        // atan2 is already in [-π, π].
+        let bin = &mut nearest[bin_index(heading)];
         if bin.is_nan() || distance < *bin {
             *bin = distance;
         }

@@ -5,7 +5,7 @@
 //! geometry validated once, and each beam classified by the ROS rules (REP 117). Doing it here keeps those
 //! rules in one place.
 
-use crate::math::{Point, Pose};
+use crate::math::{Point, Pose, Vector};
 
 /// One LaserScan and where the laser sits on the robot.
 #[derive(Debug, Clone, Copy)]
@@ -164,12 +164,28 @@ impl LaserScan<'_> {
         f64::from(self.angle_min_rad) + f64::from(self.angle_increment_rad) * index as f64
     }
 
-    /// Each beam's reading with the beam angle in the laser frame. Call [`Self::validate`] first.
-    pub fn readings(&self) -> impl Iterator<Item = (f64, Reading)> + '_ {
-        self.ranges
-            .iter()
-            .enumerate()
-            .map(|(i, &r)| (self.beam_angle_rad(i), self.classify(r)))
+    /// Each beam's unit direction in the **base** frame with its reading. A return at range `r` is the base
+    /// point `mount.translation + r · direction`. Call [`Self::validate`] first.
+    ///
+    /// Directions come from one rotation per beam instead of a `sin_cos` each (the hot loop of binning),
+    /// re-seeded exactly every [`RESEED_BEAMS`] beams so rounding cannot accumulate.
+    pub fn beams_in_base(&self) -> impl Iterator<Item = (Vector, Reading)> + '_ {
+        let start_rad = self.mount.rotation.angle() + f64::from(self.angle_min_rad);
+        let step_rad = f64::from(self.angle_increment_rad);
+        let (step_sin, step_cos) = step_rad.sin_cos();
+        let mut direction = Vector::zeros();
+        self.ranges.iter().enumerate().map(move |(i, &range)| {
+            direction = if i % RESEED_BEAMS == 0 {
+                let (sin, cos) = (start_rad + step_rad * i as f64).sin_cos();
+                Vector::new(cos, sin)
+            } else {
+                Vector::new(
+                    direction.x * step_cos - direction.y * step_sin,
+                    direction.x * step_sin + direction.y * step_cos,
+                )
+            };
+            (direction, self.classify(range))
+        })
     }
 
     /// Appends every return ([`Reading::Hit`]) as a point in the base frame to `out` (cleared first).
@@ -180,18 +196,20 @@ impl LaserScan<'_> {
     pub fn hit_points_in_base(&self, out: &mut Vec<Point>) -> Result<(), ScanError> {
         out.clear();
         self.validate()?;
+        let origin = self.mount.translation.vector;
         out.extend(
-            self.readings()
-                .filter_map(|(angle, reading)| match reading {
-                    Reading::Hit(r) => {
-                        Some(self.mount * Point::new(r * angle.cos(), r * angle.sin()))
-                    }
+            self.beams_in_base()
+                .filter_map(|(direction, reading)| match reading {
+                    Reading::Hit(r) => Some(Point::from(origin + direction * r)),
                     Reading::Nothing | Reading::Invalid => None,
                 }),
         );
         Ok(())
     }
 }
+
+/// Beams between exact `sin_cos` evaluations in [`LaserScan::beams_in_base`] (error stays below 1e-13).
+pub const RESEED_BEAMS: usize = 64;
 
 #[cfg(test)]
 pub(crate) mod tests {
@@ -317,6 +335,28 @@ pub(crate) mod tests {
             Reading::Hit(f64::from(0.1f32))
         );
         assert_eq!(scan.classify(10.0), Reading::Hit(10.0));
+    }
+
+    #[test]
+    fn beam_directions_match_exact_trigonometry_over_a_long_scan() {
+        let ranges = vec![1.0f32; 36_000];
+        let increment = 0.01f32.to_radians();
+        let scan = LaserScan {
+            angle_min_rad: -PI,
+            angle_max_rad: -PI + increment * 35_999.0,
+            angle_increment_rad: increment,
+            mount: pose(0.0, 0.0, 0.3),
+            ..full_scan(&ranges)
+        };
+        scan.validate().unwrap();
+        for (i, (direction, _)) in scan.beams_in_base().enumerate() {
+            let angle = 0.3 + scan.beam_angle_rad(i);
+            assert!(
+                (direction.x - angle.cos()).abs() < 1e-12
+                    && (direction.y - angle.sin()).abs() < 1e-12,
+                "beam {i}"
+            );
+        }
     }
 
     #[test]

@@ -10,7 +10,20 @@ use std::ops::{Add, Neg, Sub};
 const NANOS_PER_SEC: i64 = 1_000_000_000;
 
 /// A robot-clock instant in nanoseconds.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Default)]
+#[derive(
+    Debug,
+    Clone,
+    Copy,
+    PartialEq,
+    Eq,
+    PartialOrd,
+    Ord,
+    Hash,
+    Default,
+    serde::Serialize,
+    serde::Deserialize,
+)]
+#[serde(transparent)]
 pub struct Stamp(pub i64);
 
 /// A signed difference between two [`Stamp`]s, in nanoseconds.
@@ -121,8 +134,7 @@ impl StampDelta {
 }
 
 fn secs_to_nanos(secs: f64) -> i64 {
-    // `as` saturates and maps NaN to 0, which is what a stamp built from garbage should not silently be;
-    // callers validate their inputs, this only guarantees no UB-like wrap.
+    // `as` saturates out-of-range values (and maps NaN to 0); callers validate non-finite input.
     (secs * NANOS_PER_SEC as f64).round() as i64
 }
 
