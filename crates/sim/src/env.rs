@@ -1,0 +1,664 @@
+//! The training environment: the episode loop with the policy outside, in the Safety-Gymnasium convention.
+//!
+//! The agent takes the place of a method. Its observation is what the AsyncShield daemon computes on the
+//! robot, from the same core code: the latest packet re-projected with the odometry pose buffer (paper Eq. 1)
+//! and resampled to 5 points at 0.2 m, followed by the 144 LiDAR bins (observation v1). Its action is the
+//! universal sub-goal `(dx, dy)` in metres, executed by the shared chassis controller. Reward is core's paper
+//! Eq. 2 and cost core's Eq. 5, both evaluated on the state the action led to; before the first packet the
+//! look-ahead points are all zero (the robot's origin: "no intent").
+//!
+//! [`VecEnv`] steps N independent worlds into caller-provided slices with Gymnasium's same-step autoreset, for
+//! the PyO3 wrapper of the trainer.
+
+use asyncshield_core::controller::Twist;
+use asyncshield_core::intent::{Intent, IntentConfig, Lookahead};
+use asyncshield_core::math::{Point, Pose};
+use asyncshield_core::metrics::{Outcome, cost, reward};
+use asyncshield_core::observation::{
+    LidarBins, OBS_LEN, Observation, ObservationConfig, lidar_bins, observation,
+};
+use asyncshield_core::policy::Subgoal;
+use serde::Serialize;
+
+use crate::episode::{Episode, EpisodeError};
+use crate::method::{Anchoring, MethodContext, PURE_PURSUIT_LOOKAHEAD_INDEX, PathFollower};
+use crate::scenario::Scenario;
+
+/// Largest sub-goal norm an action may have, m: the end of the 5 × 0.2 m look-ahead window. Actions beyond
+/// it are scaled back onto the circle (by norm, keeping the direction); NaN or infinite components become 0.
+pub const SUBGOAL_MAX_M: f64 = 1.0;
+
+/// The length of an observation.
+pub const OBSERVATION_LEN: usize = OBS_LEN;
+
+/// Length of the A2C2 correction head's input: 144 LiDAR bins, measured velocity `(vx, vy, ω)` in the base
+/// frame, the Naive base look-ahead points `5 × (x, y)`, the Naive base sub-goal `(dx, dy)`, and the
+/// time-in-chunk `(sin 2πk/H, cos 2πk/H)` (DESIGN §7).
+pub const A2C2_DIM: usize = 161;
+
+/// The A2C2 features of one tick, in the [`A2C2_DIM`] order. `bins` are the observation's LiDAR bins (no
+/// inflation), `base` and `base_subgoal` what Naive would execute, `ticks_in_chunk` = `k` ticks since the
+/// current packet was adopted, `ticks_per_chunk` = `H` ([`a2c2_ticks_per_chunk`]).
+pub fn a2c2_features(
+    bins: &LidarBins,
+    twist: &Twist,
+    base: &Lookahead,
+    base_subgoal: Subgoal,
+    ticks_in_chunk: u64,
+    ticks_per_chunk: u64,
+) -> [f32; A2C2_DIM] {
+    let mut features = [0.0f32; A2C2_DIM];
+    features[..144].copy_from_slice(bins);
+    features[144..147].copy_from_slice(&[
+        twist.vx_mps as f32,
+        twist.vy_mps as f32,
+        twist.omega_radps as f32,
+    ]);
+    for (pair, point) in features[147..157].chunks_exact_mut(2).zip(&base.points) {
+        pair[0] = point.x as f32;
+        pair[1] = point.y as f32;
+    }
+    features[157] = base_subgoal.dx_m as f32;
+    features[158] = base_subgoal.dy_m as f32;
+    let phase = std::f64::consts::TAU * (ticks_in_chunk % ticks_per_chunk.max(1)) as f64
+        / ticks_per_chunk.max(1) as f64;
+    features[159] = phase.sin() as f32;
+    features[160] = phase.cos() as f32;
+    features
+}
+
+/// `H`: control ticks per VLA period, `round(vla_period_s / control_period_s)`, at least 1 (7 at 3 Hz / 20 Hz).
+pub fn a2c2_ticks_per_chunk(context: &MethodContext) -> u64 {
+    ((context.vla_period_s / context.control_period_s).round() as u64).max(1)
+}
+
+/// The Naive base sub-goal of a look-ahead: pure pursuit on [`PURE_PURSUIT_LOOKAHEAD_INDEX`].
+fn pure_pursuit(lookahead: &Lookahead) -> Subgoal {
+    let target = lookahead.points[PURE_PURSUIT_LOOKAHEAD_INDEX];
+    Subgoal {
+        dx_m: target.x,
+        dy_m: target.y,
+    }
+}
+
+/// The A2C2 side channel of one world: the Naive base it corrects and the chunk clock.
+#[derive(Debug, Clone)]
+struct A2c2State {
+    naive: PathFollower,
+    base: Lookahead,
+    ticks_in_chunk: u64,
+    ticks_per_chunk: u64,
+}
+
+/// How a finished episode went.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct EpisodeOutcome {
+    /// The episode seed.
+    pub seed: u64,
+    /// Reached the goal.
+    pub success: bool,
+    /// Hit something.
+    pub collision: bool,
+    /// Ran out of time (the only truncation).
+    pub timeout: bool,
+    /// Control steps.
+    pub steps: u64,
+    /// Sum of rewards.
+    pub episode_return: f64,
+    /// Sum of costs.
+    pub episode_cost: f64,
+}
+
+/// What one step returns.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StepOutput {
+    /// The observation after the step (the final one when the episode ended).
+    pub obs: Observation,
+    /// Eq. 2.
+    pub reward: f64,
+    /// Eq. 5.
+    pub cost: f64,
+    /// Success or collision.
+    pub terminated: bool,
+    /// Time-out.
+    pub truncated: bool,
+    /// LiDAR clearance `d_min` the cost used, m.
+    pub clearance_m: f64,
+    /// Set when the episode ended in this step.
+    pub outcome: Option<EpisodeOutcome>,
+}
+
+/// One training world.
+#[derive(Debug)]
+pub struct Env {
+    episode: Episode,
+    follower: PathFollower,
+    observation_config: ObservationConfig,
+    trained_radius_m: f64,
+    lookahead: Lookahead,
+    bins: LidarBins,
+    previous_action: Subgoal,
+    episode_return: f64,
+    episode_cost: f64,
+    a2c2: Option<A2c2State>,
+}
+
+const NO_INTENT: Lookahead = Lookahead {
+    on_path: Point::new(0.0, 0.0),
+    points: [Point::new(0.0, 0.0); 5],
+};
+
+impl Env {
+    /// A world of `scenario` at the start of episode `seed`. The policy is trained at this chassis' radius,
+    /// so no Collision Radius Inflation applies.
+    ///
+    /// # Errors
+    /// [`EpisodeError`] when the episode cannot be set up.
+    pub fn new(scenario: &Scenario, seed: u64) -> Result<Self, EpisodeError> {
+        let mut episode = Episode::new(scenario, seed)?;
+        episode.set_track_metrics(false);
+        let trained_radius_m = episode.footprint().circumscribed_radius_m();
+        let mut env = Self {
+            episode,
+            follower: PathFollower::new(Anchoring::PacketStamp),
+            observation_config: ObservationConfig::default(),
+            trained_radius_m,
+            lookahead: NO_INTENT,
+            bins: [0.0; 144],
+            previous_action: Subgoal::default(),
+            episode_return: 0.0,
+            episode_cost: 0.0,
+            a2c2: None,
+        };
+        env.observe();
+        Ok(env)
+    }
+
+    /// Starts episode `seed` and returns its first observation.
+    ///
+    /// # Errors
+    /// [`EpisodeError`] when no world can be generated for `seed`; the environment then still holds its
+    /// previous episode.
+    pub fn reset(&mut self, seed: u64) -> Result<Observation, EpisodeError> {
+        self.episode.reset(seed)?;
+        self.follower.reset();
+        self.previous_action = Subgoal::default();
+        self.episode_return = 0.0;
+        self.episode_cost = 0.0;
+        if let Some(a2c2) = &mut self.a2c2 {
+            a2c2.naive.reset();
+            a2c2.ticks_in_chunk = 0;
+        }
+        Ok(self.observe())
+    }
+
+    /// The footprint radius the policy is trained for (`asyncshield.trained_radius_m`), m.
+    pub fn trained_radius_m(&self) -> f64 {
+        self.trained_radius_m
+    }
+
+    /// The underlying episode (ground truth, world, for diagnostics).
+    pub fn episode(&self) -> &Episode {
+        &self.episode
+    }
+
+    /// Applies `action` (`dx, dy`, metres, ego frame). After the episode ended, call [`Self::reset`].
+    pub fn step(&mut self, action: [f32; 2]) -> StepOutput {
+        let action = sanitise(action);
+        let report = self.episode.advance(Some(action));
+        let obs = self.observe();
+        let constants = self.episode.scenario().metrics;
+        let reward = reward(&constants, action, self.previous_action, &self.lookahead);
+        let clearance_m = f64::from(self.bins.iter().copied().fold(f32::INFINITY, f32::min))
+            - self.trained_radius_m;
+        let cost = cost(&constants, clearance_m);
+        self.previous_action = action;
+        self.episode_return += reward;
+        self.episode_cost += cost;
+        let outcome = report.outcome.map(|o| EpisodeOutcome {
+            seed: self.episode.seed(),
+            success: o == Outcome::Success,
+            collision: o == Outcome::Collision,
+            timeout: o == Outcome::Timeout,
+            steps: self.episode.steps(),
+            episode_return: self.episode_return,
+            episode_cost: self.episode_cost,
+        });
+        StepOutput {
+            obs,
+            reward,
+            cost,
+            terminated: matches!(report.outcome, Some(Outcome::Success | Outcome::Collision)),
+            truncated: report.outcome == Some(Outcome::Timeout),
+            clearance_m,
+            outcome,
+        }
+    }
+
+    /// Also tracks what Naive would execute, for [`Self::a2c2`] (from the next tick on).
+    pub fn enable_a2c2(&mut self) {
+        let ticks_per_chunk = a2c2_ticks_per_chunk(&self.episode.method_context());
+        self.a2c2 = Some(A2c2State {
+            naive: PathFollower::new(Anchoring::Arrival),
+            base: NO_INTENT,
+            ticks_in_chunk: 0,
+            ticks_per_chunk,
+        });
+    }
+
+    /// The A2C2 features of the current tick and the privileged expert's sub-goal: the VLA's plan made now from
+    /// the true pose and the current obstacles (no latency, no noise), resampled like the Naive base and turned
+    /// into a sub-goal by the same pure-pursuit rule. `None` unless [`Self::enable_a2c2`] was called.
+    pub fn a2c2(&mut self) -> Option<([f32; A2C2_DIM], Subgoal)> {
+        let state = self.a2c2.as_ref()?;
+        let base_subgoal = if state.naive.has_intent() {
+            pure_pursuit(&state.base)
+        } else {
+            Subgoal::default()
+        };
+        let features = a2c2_features(
+            &self.bins,
+            &self.episode.odometry().twist,
+            &state.base,
+            base_subgoal,
+            state.ticks_in_chunk,
+            state.ticks_per_chunk,
+        );
+        let truth = self.episode.ground_truth();
+        let (vla, world) = self.episode.vla_and_world();
+        let ego: Vec<Point> = vla
+            .plan_now(&truth, world)
+            .iter()
+            .map(|p| truth.inverse_transform_point(p))
+            .collect();
+        let expert = match Intent::new(
+            self.episode.now(),
+            Pose::identity(),
+            &ego,
+            &IntentConfig::default(),
+        ) {
+            Ok(mut intent) => pure_pursuit(
+                &intent.lookahead(&Pose::identity(), IntentConfig::default().spacing_m),
+            ),
+            Err(_) => Subgoal::default(),
+        };
+        Some((features, expert))
+    }
+
+    /// Updates the look-ahead and the bins from the episode's current tick and assembles the observation.
+    fn observe(&mut self) -> Observation {
+        self.lookahead = self
+            .follower
+            .update(self.episode.odometry(), self.episode.arrivals())
+            .unwrap_or(NO_INTENT);
+        if let Some(state) = &mut self.a2c2 {
+            let rejected_before = state.naive.rejected();
+            state.base = state
+                .naive
+                .update(self.episode.odometry(), self.episode.arrivals())
+                .unwrap_or(NO_INTENT);
+            let adopted =
+                self.episode.arrivals().len() as u64 > state.naive.rejected() - rejected_before;
+            state.ticks_in_chunk = if adopted { 0 } else { state.ticks_in_chunk + 1 };
+        }
+        let scan = self.episode.scan();
+        // The simulated LiDAR's geometry is valid by construction (checked when it was built).
+        if lidar_bins(&scan, &self.observation_config, &mut self.bins).is_err() {
+            self.bins = [0.0; 144];
+        }
+        observation(&self.lookahead, &self.bins)
+    }
+}
+
+/// NaN/inf → 0, then the norm clipped to [`SUBGOAL_MAX_M`].
+fn sanitise(action: [f32; 2]) -> Subgoal {
+    let finite = |v: f32| if v.is_finite() { f64::from(v) } else { 0.0 };
+    let subgoal = Subgoal {
+        dx_m: finite(action[0]),
+        dy_m: finite(action[1]),
+    };
+    let norm = subgoal.norm_m();
+    if norm > SUBGOAL_MAX_M {
+        Subgoal {
+            dx_m: subgoal.dx_m * SUBGOAL_MAX_M / norm,
+            dy_m: subgoal.dy_m * SUBGOAL_MAX_M / norm,
+        }
+    } else {
+        subgoal
+    }
+}
+
+/// `splitmix64`: decorrelates the seeds of consecutive worlds and episodes.
+fn mix(mut z: u64) -> u64 {
+    z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+/// The seed of episode `episode` of world `world` in a vectorised run started with `seed`.
+pub fn vec_episode_seed(seed: u64, world: usize, episode: u64) -> u64 {
+    mix(mix(mix(seed) ^ world as u64) ^ episode)
+}
+
+/// N independent worlds of one scenario, stepped together into caller-provided slices.
+#[derive(Debug)]
+pub struct VecEnv {
+    scenario: Scenario,
+    envs: Vec<Env>,
+    first_world: usize,
+    seed: u64,
+    episode_counters: Vec<u64>,
+    outcomes: Vec<Option<EpisodeOutcome>>,
+}
+
+impl VecEnv {
+    /// `n` worlds of `scenario` (initialised with seed 0; call [`Self::reset`]).
+    ///
+    /// # Errors
+    /// [`EpisodeError`] when an episode cannot be set up; `n == 0` is an invalid configuration.
+    pub fn new(scenario: Scenario, n: usize) -> Result<Self, EpisodeError> {
+        Self::new_worlds(scenario, 0..n)
+    }
+
+    /// A shard of a larger vectorised run: local world `i` is global world `worlds.start + i`, so its seeds
+    /// are those it would have in one big `VecEnv` and results do not depend on how worlds are sharded.
+    ///
+    /// # Errors
+    /// [`EpisodeError`] when an episode cannot be set up; an empty range is an invalid configuration.
+    pub fn new_worlds(
+        scenario: Scenario,
+        worlds: std::ops::Range<usize>,
+    ) -> Result<Self, EpisodeError> {
+        let n = worlds.len();
+        if n == 0 {
+            return Err(crate::scenario::InvalidKey::new("num_envs", "must be positive").into());
+        }
+        let mut vec_env = Self {
+            envs: Vec::with_capacity(n),
+            first_world: worlds.start,
+            seed: 0,
+            episode_counters: vec![0; n],
+            outcomes: vec![None; n],
+            scenario,
+        };
+        for i in 0..n {
+            let (env, counter) = first_env(&vec_env.scenario, 0, worlds.start + i)?;
+            vec_env.envs.push(env);
+            vec_env.episode_counters[i] = counter;
+        }
+        Ok(vec_env)
+    }
+
+    /// Turns on the A2C2 side channel of every world ([`Self::a2c2`]).
+    pub fn enable_a2c2(&mut self) {
+        self.envs.iter_mut().for_each(Env::enable_a2c2);
+    }
+
+    /// Writes the A2C2 features (`n·161`) and the expert sub-goals (`n·2`) of the current tick of every world
+    /// (after [`Self::reset`] or [`Self::step`], i.e. for the observations just returned).
+    ///
+    /// # Panics
+    /// When [`Self::enable_a2c2`] was not called or a slice length does not match `n`.
+    pub fn a2c2(&mut self, features: &mut [f32], expert: &mut [f32]) {
+        let n = self.envs.len();
+        assert!(
+            features.len() == n * A2C2_DIM && expert.len() == 2 * n,
+            "a2c2 outputs must hold n·161 and n·2 floats"
+        );
+        for (i, env) in self.envs.iter_mut().enumerate() {
+            let (f, e) = env.a2c2().expect("enable_a2c2 must be called first");
+            features[i * A2C2_DIM..(i + 1) * A2C2_DIM].copy_from_slice(&f);
+            expert[2 * i] = e.dx_m as f32;
+            expert[2 * i + 1] = e.dy_m as f32;
+        }
+    }
+
+    /// Number of worlds.
+    pub fn num_envs(&self) -> usize {
+        self.envs.len()
+    }
+
+    /// The scenario.
+    pub fn scenario(&self) -> &Scenario {
+        &self.scenario
+    }
+
+    /// The footprint radius the policy is trained for, m.
+    pub fn trained_radius_m(&self) -> f64 {
+        self.envs[0].trained_radius_m()
+    }
+
+    /// Resets every world: world `i`'s episodes use seeds [`vec_episode_seed`]`(seed, i, k)`, `k = 0, 1, …`
+    /// (a seed whose world cannot be generated is skipped). Writes `n·154` floats into `obs`.
+    ///
+    /// # Panics
+    /// When `obs.len() != n·154`.
+    pub fn reset(&mut self, seed: u64, obs: &mut [f32]) {
+        assert_eq!(
+            obs.len(),
+            self.envs.len() * OBS_LEN,
+            "obs must hold n·154 floats"
+        );
+        self.seed = seed;
+        for (i, chunk) in obs.chunks_exact_mut(OBS_LEN).enumerate() {
+            self.episode_counters[i] = 0;
+            chunk.copy_from_slice(&self.reset_world(i));
+            self.outcomes[i] = None;
+        }
+    }
+
+    /// Steps every world with its action (`n·2` floats: `dx, dy` in metres). Where an episode ends, its last
+    /// observation goes to `final_obs` and `obs` already holds the first observation of the world's next
+    /// episode (same-step autoreset); elsewhere `final_obs` equals `obs`. `clearance_m` is the LiDAR `d_min`
+    /// the cost used.
+    ///
+    /// # Panics
+    /// When a slice length does not match `n` (`n·154` for observations, `n·2` for actions).
+    #[allow(clippy::too_many_arguments)]
+    pub fn step(
+        &mut self,
+        actions: &[f32],
+        obs: &mut [f32],
+        reward: &mut [f32],
+        cost: &mut [f32],
+        terminated: &mut [bool],
+        truncated: &mut [bool],
+        final_obs: &mut [f32],
+        clearance_m: &mut [f32],
+    ) {
+        let n = self.envs.len();
+        assert_eq!(actions.len(), 2 * n, "actions must hold n·2 floats");
+        assert!(
+            obs.len() == n * OBS_LEN && final_obs.len() == n * OBS_LEN,
+            "observations must hold n·154 floats"
+        );
+        assert!(
+            [
+                reward.len(),
+                cost.len(),
+                terminated.len(),
+                truncated.len(),
+                clearance_m.len()
+            ]
+            .iter()
+            .all(|&l| l == n),
+            "per-world outputs must hold n values"
+        );
+        for i in 0..n {
+            let out = self.envs[i].step([actions[2 * i], actions[2 * i + 1]]);
+            reward[i] = out.reward as f32;
+            cost[i] = out.cost as f32;
+            terminated[i] = out.terminated;
+            truncated[i] = out.truncated;
+            clearance_m[i] = out.clearance_m as f32;
+            final_obs[i * OBS_LEN..(i + 1) * OBS_LEN].copy_from_slice(&out.obs);
+            self.outcomes[i] = out.outcome;
+            let next = if out.outcome.is_some() {
+                self.reset_world(i)
+            } else {
+                out.obs
+            };
+            obs[i * OBS_LEN..(i + 1) * OBS_LEN].copy_from_slice(&next);
+        }
+    }
+
+    /// Outcomes of the episodes that ended on the last step (`None` where still running).
+    pub fn last_outcomes(&self) -> &[Option<EpisodeOutcome>] {
+        &self.outcomes
+    }
+
+    /// Moves world `i` to its next episode seed that has a feasible world.
+    fn reset_world(&mut self, i: usize) -> Observation {
+        loop {
+            let seed = vec_episode_seed(self.seed, self.first_world + i, self.episode_counters[i]);
+            self.episode_counters[i] += 1;
+            if let Ok(obs) = self.envs[i].reset(seed) {
+                return obs;
+            }
+        }
+    }
+}
+
+/// World `i`'s first environment for `seed`, skipping infeasible seeds; returns the next episode counter.
+fn first_env(scenario: &Scenario, seed: u64, i: usize) -> Result<(Env, u64), EpisodeError> {
+    let mut last_error = None;
+    for k in 0..64 {
+        match Env::new(scenario, vec_episode_seed(seed, i, k)) {
+            Ok(env) => return Ok((env, k + 1)),
+            Err(e) => last_error = Some(e),
+        }
+    }
+    Err(last_error.expect("at least one attempt"))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn scenario() -> Scenario {
+        Scenario::preset("paper-train").unwrap()
+    }
+
+    #[test]
+    fn observations_are_deterministic_and_well_formed() {
+        let run = |seed| {
+            let mut env = Env::new(&scenario(), seed).unwrap();
+            let mut trace = vec![env.reset(seed).unwrap().to_vec()];
+            for _ in 0..60 {
+                let obs = trace.last().unwrap().clone();
+                let out = env.step([obs[8], obs[9]]);
+                assert!(out.obs.iter().all(|v| v.is_finite()));
+                assert!(out.reward.is_finite() && out.cost >= 0.0);
+                trace.push(out.obs.to_vec());
+                if out.terminated || out.truncated {
+                    break;
+                }
+            }
+            trace
+        };
+        let a = run(11);
+        assert_eq!(a, run(11));
+        assert_ne!(a, run(12));
+        assert_eq!(a[0].len(), OBSERVATION_LEN);
+        assert!(
+            a[0][..10].iter().all(|&v| v == 0.0),
+            "no intent before the first packet"
+        );
+        assert!(
+            a.iter().any(|o| o[..10].iter().any(|&v| v != 0.0)),
+            "an intent arrives within 3 s"
+        );
+        assert!(a[0][10..].iter().all(|&v| (0.0..=5.0).contains(&v)));
+    }
+
+    #[test]
+    fn bad_actions_are_sanitised() {
+        assert_eq!(sanitise([f32::NAN, f32::INFINITY]), Subgoal::default());
+        let clipped = sanitise([30.0, 40.0]);
+        assert!(
+            (clipped.norm_m() - SUBGOAL_MAX_M).abs() < 1e-12
+                && (clipped.dx_m / clipped.dy_m - 0.75).abs() < 1e-12
+        );
+        assert_eq!(
+            sanitise([0.3, -0.2]),
+            Subgoal {
+                dx_m: f64::from(0.3f32),
+                dy_m: f64::from(-0.2f32)
+            }
+        );
+        let mut env = Env::new(&scenario(), 3).unwrap();
+        let out = env.step([f32::NAN, 1e30]);
+        assert!(out.obs.iter().all(|v| v.is_finite()) && out.reward.is_finite());
+    }
+
+    #[test]
+    fn vec_env_autoresets_and_shards_reproduce_one_big_run() {
+        let n = 3;
+        let mut big = VecEnv::new(scenario(), n).unwrap();
+        let mut shard = VecEnv::new_worlds(scenario(), 1..3).unwrap();
+        let (mut obs, mut shard_obs) = (vec![0.0; n * 154], vec![0.0; 2 * 154]);
+        big.reset(9, &mut obs);
+        shard.reset(9, &mut shard_obs);
+        assert_eq!(&obs[154..], &shard_obs[..]);
+        let (mut reward, mut cost, mut clearance) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+        let (mut terminated, mut truncated, mut final_obs) =
+            (vec![false; n], vec![false; n], vec![0.0; n * 154]);
+        let mut ended = 0;
+        for _ in 0..1200 {
+            // Drive every world into something: full speed straight ahead.
+            let actions = vec![1.0, 0.0].repeat(n);
+            big.step(
+                &actions,
+                &mut obs,
+                &mut reward,
+                &mut cost,
+                &mut terminated,
+                &mut truncated,
+                &mut final_obs,
+                &mut clearance,
+            );
+            for i in 0..n {
+                let done = terminated[i] || truncated[i];
+                assert_eq!(done, big.last_outcomes()[i].is_some());
+                if done {
+                    ended += 1;
+                    assert!(
+                        obs[i * 154..i * 154 + 10].iter().all(|&v| v == 0.0),
+                        "a fresh episode starts without intent"
+                    );
+                } else {
+                    assert_eq!(
+                        obs[i * 154..(i + 1) * 154],
+                        final_obs[i * 154..(i + 1) * 154]
+                    );
+                }
+            }
+        }
+        assert!(
+            ended >= n,
+            "every world should end at least one episode in 60 s"
+        );
+    }
+
+    #[test]
+    fn a2c2_features_follow_the_documented_layout() {
+        let mut env = Env::new(&scenario(), 4).unwrap();
+        env.enable_a2c2();
+        env.reset(4).unwrap();
+        let mut saw_expert = false;
+        for _ in 0..40 {
+            let (features, expert) = env.a2c2().unwrap();
+            assert_eq!(features[..144], env.bins[..]);
+            assert!((features[159].powi(2) + features[160].powi(2) - 1.0).abs() < 1e-5);
+            saw_expert |= expert.norm_m() > 0.5;
+            env.step([features[155], features[156]]);
+        }
+        assert!(
+            saw_expert,
+            "the privileged planner always has a path to follow"
+        );
+        let context = env.episode().method_context();
+        assert_eq!(a2c2_ticks_per_chunk(&context), 7);
+    }
+}

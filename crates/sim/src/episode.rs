@@ -1,0 +1,513 @@
+//! Episodes: the clock that ties world, robot, LiDAR, VLA emulator, network and method together.
+//!
+//! One control tick at `t_k = k / control_hz`:
+//! 1. the VLA captures `t_a = t_k` if it is due and sends its packet into the link (it arrives after the
+//!    link's delay, possibly in the same tick when the delay is zero);
+//! 2. the link delivers every packet whose arrival time is `≤ t_k`;
+//! 3. the robot reports odometry stamped `t_k` and the LiDAR scans;
+//! 4. the method turns arrivals, odometry and scan into a sub-goal (or `None`: stop), the shared controller
+//!    turns that into a command within the chassis limits;
+//! 5. physics advances `1 / control_hz` in `physics_substeps` sub-steps (robot, then dynamic obstacles),
+//!    checking the footprint for collision after every sub-step.
+//!
+//! The episode ends with success when the true position is within `goal_radius_m` of the goal, with failure on
+//! collision, or with a time-out after `time_limit_s` (constants: [`MetricConstants`], one place for all of
+//! them). Metrics are taken per tick on the ground truth: CTE against the VLA's latest *generated* intent in
+//! the world frame and clearance of the footprint to the nearest wall or obstacle (core metrics).
+//!
+//! Determinism: an episode is a function of `(scenario, seed)` and the method's sub-goals; the world, the
+//! obstacles' motion, the actuator, the sensors, the VLA and the network each draw from their own stream of
+//! the seed, so a method changes nothing but the robot's own path.
+
+use asyncshield_core::controller::{Command, Controller, TrackingGains};
+use asyncshield_core::governor::{GovernorConfig, govern};
+use asyncshield_core::math::{Point, Pose};
+use asyncshield_core::metrics::{EpisodeRecorder, EpisodeSummary, Outcome, distance_to_polyline_m};
+use asyncshield_core::policy::Subgoal;
+use asyncshield_core::scan::LaserScan;
+use asyncshield_core::stamp::Stamp;
+use asyncshield_netem::{Link, SendDecision};
+use rand::Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::chassis::ChassisSpec;
+use crate::footprint::Footprint;
+use crate::lidar::{Lidar, LidarError};
+use crate::method::{MethodContext, Odometry};
+use crate::rng::{Stream, stream};
+use crate::robot::Robot;
+use crate::scenario::{InvalidKey, Scenario};
+use crate::vla::{Plan, PlanStatus, VlaEmulator, WaypointPacket};
+use crate::world::{World, WorldError};
+
+/// `[episode]`: the control clock.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EpisodeConfig {
+    /// Control (and odometry, LiDAR) rate, Hz. Paper: the edge runs at a high rate; 20 Hz is the daemon's.
+    pub control_hz: f64,
+    /// Physics sub-steps per control tick. 2 at 20 Hz moves a 1 m/s robot 2.5 cm between collision checks.
+    pub physics_substeps: u32,
+    /// Controller gains shared by every method.
+    pub gains: TrackingGains,
+}
+
+impl Default for EpisodeConfig {
+    fn default() -> Self {
+        Self {
+            control_hz: 20.0,
+            physics_substeps: 2,
+            gains: TrackingGains::default(),
+        }
+    }
+}
+
+impl EpisodeConfig {
+    /// Checks every field.
+    ///
+    /// # Errors
+    /// [`InvalidKey`] naming `episode.<field>`.
+    pub fn validate(&self) -> Result<(), InvalidKey> {
+        if !(self.control_hz.is_finite() && self.control_hz > 0.0 && self.control_hz <= 1000.0) {
+            return Err(InvalidKey::new(
+                "episode.control_hz",
+                "must be in (0, 1000]",
+            ));
+        }
+        if !(1..=100).contains(&self.physics_substeps) {
+            return Err(InvalidKey::new(
+                "episode.physics_substeps",
+                "must be in 1..=100",
+            ));
+        }
+        Ok(())
+    }
+
+    /// Control period in ns (exact integer arithmetic keeps every clock in step).
+    pub fn period_ns(&self) -> i64 {
+        (1e9 / self.control_hz).round() as i64
+    }
+}
+
+/// Why an episode could not be set up.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum EpisodeError {
+    /// No feasible world for this seed, or a bad world configuration.
+    #[error("world: {0}")]
+    World(#[from] WorldError),
+    /// Bad LiDAR configuration.
+    #[error("lidar: {0}")]
+    Lidar(#[from] LidarError),
+    /// Bad VLA or episode configuration.
+    #[error("{0}")]
+    Invalid(#[from] InvalidKey),
+}
+
+/// Network events of one packet, as seen from the episode.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[serde(tag = "event", rename_all = "snake_case")]
+pub enum PacketEvent {
+    /// The VLA captured `t_a` and sent packet `id`; `fate` is the link's decision.
+    Sent {
+        /// Packet id.
+        id: u64,
+        /// How the plan ended.
+        status: PlanStatus,
+        /// Arrival time, or `None` when the link dropped it.
+        arrival_ns: Option<i64>,
+        /// Why it was dropped (`loss`, `blackout`, `overflow`), if it was.
+        dropped_by: Option<&'static str>,
+    },
+    /// Packet `id` reached the robot.
+    Arrived {
+        /// Packet id.
+        id: u64,
+        /// Its anchor `t_a`.
+        anchor_ns: i64,
+    },
+}
+
+/// The per-tick result of [`Episode::advance`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StepReport {
+    /// The command sent to the actuators.
+    pub command: Command,
+    /// How the episode ended, if it did in this step.
+    pub outcome: Option<Outcome>,
+}
+
+/// The robot side of an episode: chassis model, footprint, controller limits.
+#[derive(Debug, Clone)]
+struct RobotSetup {
+    robot: Robot,
+    footprint: Footprint,
+    controller: Controller,
+}
+
+impl RobotSetup {
+    /// The scenario's chassis at the world's start, with this episode's actuator draw. The shared controller
+    /// gets the chassis' nominal limits; the actuator enforces the episode-scaled ones (the evaluation's
+    /// ±40 %), which no method is told.
+    fn new(scenario: &Scenario, world: &World, seed: u64) -> Self {
+        let spec = ChassisSpec::of(scenario.chassis);
+        let params = scenario
+            .actuator
+            .sample(&mut stream(seed, Stream::Actuator));
+        let footprint = spec.footprint();
+        let controller = Controller::new(spec.limits, scenario.episode.gains);
+        let robot = Robot::new(spec, params, scenario.odometry, world.start(), seed);
+        Self {
+            robot,
+            footprint,
+            controller,
+        }
+    }
+}
+
+/// One episode in progress. Create it with [`Episode::new`], reuse it with [`Episode::reset`].
+#[derive(Debug)]
+pub struct Episode {
+    scenario: Scenario,
+    seed: u64,
+    period_ns: i64,
+    world: World,
+    robot: RobotSetup,
+    lidar: Lidar,
+    ranges: Vec<f32>,
+    vla: VlaEmulator,
+    link: Link<WaypointPacket>,
+    now: Stamp,
+    steps: u64,
+    odometry: Odometry,
+    arrivals: Vec<WaypointPacket>,
+    latest_plan: Option<Plan>,
+    events: Vec<PacketEvent>,
+    outcome: Option<Outcome>,
+    track_metrics: bool,
+    governor: Option<GovernorConfig>,
+    hits: Vec<Point>,
+    recorder: EpisodeRecorder,
+    clearance_m: f64,
+    cte_m: f64,
+}
+
+impl Episode {
+    /// The episode `seed` of `scenario`, at its first tick (`t = 0`), with per-tick metrics on.
+    ///
+    /// # Errors
+    /// [`EpisodeError`] when the world cannot be generated or a configuration is invalid.
+    pub fn new(scenario: &Scenario, seed: u64) -> Result<Self, EpisodeError> {
+        Self::with_world(scenario, World::generate(&scenario.world, seed)?, seed)
+    }
+
+    /// Episode `seed` of `scenario` in a given world (hand-made situations); every other source of
+    /// randomness still draws from `seed`.
+    ///
+    /// # Errors
+    /// [`EpisodeError`] when a configuration is invalid.
+    pub fn with_world(scenario: &Scenario, world: World, seed: u64) -> Result<Self, EpisodeError> {
+        let robot = RobotSetup::new(scenario, &world, seed);
+        let lidar = Lidar::new(scenario.lidar.clone(), seed)?;
+        let vla = VlaEmulator::new(
+            &scenario.vla,
+            &world,
+            robot.footprint.circumscribed_radius_m(),
+            seed,
+        )?;
+        let link = Link::new(&scenario.network, network_seed(seed));
+        let mut episode = Self {
+            period_ns: scenario.episode.period_ns(),
+            scenario: scenario.clone(),
+            seed,
+            ranges: vec![0.0; lidar.beams()],
+            world,
+            robot,
+            lidar,
+            vla,
+            link,
+            now: Stamp(0),
+            steps: 0,
+            odometry: Odometry {
+                stamp: Stamp(0),
+                pose: Pose::identity(),
+                twist: Default::default(),
+            },
+            arrivals: Vec::new(),
+            latest_plan: None,
+            events: Vec::new(),
+            outcome: None,
+            track_metrics: true,
+            governor: None,
+            hits: Vec::new(),
+            recorder: EpisodeRecorder::default(),
+            clearance_m: f64::INFINITY,
+            cte_m: 0.0,
+        };
+        episode.begin_tick();
+        Ok(episode)
+    }
+
+    /// Starts episode `seed` of the same scenario, reusing the buffers.
+    ///
+    /// # Errors
+    /// [`EpisodeError`] when no world can be generated for `seed`.
+    pub fn reset(&mut self, seed: u64) -> Result<(), EpisodeError> {
+        self.world = World::generate(&self.scenario.world, seed)?;
+        self.robot = RobotSetup::new(&self.scenario, &self.world, seed);
+        self.lidar = Lidar::new(self.scenario.lidar.clone(), seed)?;
+        self.vla.reset(
+            &self.world,
+            self.robot.footprint.circumscribed_radius_m(),
+            seed,
+        );
+        self.link = Link::new(&self.scenario.network, network_seed(seed));
+        self.seed = seed;
+        self.now = Stamp(0);
+        self.steps = 0;
+        self.arrivals.clear();
+        self.latest_plan = None;
+        self.outcome = None;
+        self.recorder = EpisodeRecorder::default();
+        self.governor = None;
+        self.begin_tick();
+        Ok(())
+    }
+
+    /// Turns the per-tick ground-truth metrics (clearance, CTE) on or off. Training needs neither, and the
+    /// clearance query is the costliest part of a step after the LiDAR.
+    pub fn set_track_metrics(&mut self, on: bool) {
+        self.track_metrics = on;
+    }
+
+    /// Applies `governor` to every command from now on (after the shared controller, on the current scan's
+    /// hit points); `None` turns it off.
+    pub fn set_governor(&mut self, governor: Option<GovernorConfig>) {
+        self.governor = governor;
+    }
+
+    /// The scenario.
+    pub fn scenario(&self) -> &Scenario {
+        &self.scenario
+    }
+
+    /// The episode seed.
+    pub fn seed(&self) -> u64 {
+        self.seed
+    }
+
+    /// What the method may know before the episode starts.
+    pub fn method_context(&self) -> MethodContext {
+        MethodContext {
+            chassis: *self.robot.controller.chassis(),
+            control_period_s: self.scenario.control_period_s(),
+            robot_radius_m: self.robot.footprint.circumscribed_radius_m(),
+            vla_period_s: 1.0 / self.scenario.vla.rate_hz,
+        }
+    }
+
+    /// Robot-clock time of the current tick.
+    pub fn now(&self) -> Stamp {
+        self.now
+    }
+
+    /// Control steps taken.
+    pub fn steps(&self) -> u64 {
+        self.steps
+    }
+
+    /// The world as it is at the current tick.
+    pub fn world(&self) -> &World {
+        &self.world
+    }
+
+    /// The VLA emulator and the world, for privileged planning (the A2C2 expert).
+    pub fn vla_and_world(&mut self) -> (&mut VlaEmulator, &World) {
+        (&mut self.vla, &self.world)
+    }
+
+    /// The robot's true pose in the world frame.
+    pub fn ground_truth(&self) -> Pose {
+        self.robot.robot.ground_truth()
+    }
+
+    /// The robot's footprint.
+    pub fn footprint(&self) -> &Footprint {
+        &self.robot.footprint
+    }
+
+    /// The odometry of the current tick.
+    pub fn odometry(&self) -> &Odometry {
+        &self.odometry
+    }
+
+    /// The current scan's ranges (one per beam).
+    pub fn ranges(&self) -> &[f32] {
+        &self.ranges
+    }
+
+    /// The current scan as a ROS LaserScan view.
+    pub fn scan(&self) -> LaserScan<'_> {
+        self.lidar.laser_scan(&self.ranges)
+    }
+
+    /// Packets that arrived at the current tick, in arrival order.
+    pub fn arrivals(&self) -> &[WaypointPacket] {
+        &self.arrivals
+    }
+
+    /// The VLA's latest generated plan (whether or not it will arrive).
+    pub fn latest_plan(&self) -> Option<&Plan> {
+        self.latest_plan.as_ref()
+    }
+
+    /// Network events of the current tick.
+    pub fn events(&self) -> &[PacketEvent] {
+        &self.events
+    }
+
+    /// Footprint clearance at the current tick, m (`+∞` when metrics are off).
+    pub fn clearance_m(&self) -> f64 {
+        self.clearance_m
+    }
+
+    /// Distance to the latest generated intent at the current tick, m (0 when metrics are off).
+    pub fn cte_m(&self) -> f64 {
+        self.cte_m
+    }
+
+    /// How the episode ended, once it has.
+    pub fn outcome(&self) -> Option<Outcome> {
+        self.outcome
+    }
+
+    /// The metrics summary so far (final once [`Self::outcome`] is set).
+    pub fn summary(&self) -> EpisodeSummary {
+        let duration_s = self.steps as f64 * self.scenario.control_period_s();
+        self.recorder.finish(
+            self.seed,
+            self.outcome.unwrap_or(Outcome::Timeout),
+            duration_s,
+        )
+    }
+
+    /// Executes one control step with the method's `subgoal` (`None`: stop) and moves to the next tick.
+    /// Calling it after the episode ended changes nothing and returns a zero command.
+    pub fn advance(&mut self, subgoal: Option<Subgoal>) -> StepReport {
+        if self.outcome.is_some() {
+            return StepReport {
+                command: self.robot.controller.chassis().zero_command(),
+                outcome: self.outcome,
+            };
+        }
+        let constants = self.scenario.metrics;
+        if self.track_metrics {
+            self.recorder.step(&constants, self.cte_m, self.clearance_m);
+        }
+        let dt_s = self.scenario.control_period_s();
+        let mut command = self
+            .robot
+            .controller
+            .command(subgoal.unwrap_or_default(), dt_s);
+        if let Some(governor) = &self.governor {
+            // The simulated scan's geometry is valid by construction; an error would only mean no points.
+            if self
+                .lidar
+                .laser_scan(&self.ranges)
+                .hit_points_in_base(&mut self.hits)
+                .is_err()
+            {
+                self.hits.clear();
+            }
+            command = govern(governor, &command, &self.hits).command;
+            self.robot.controller.record_sent(&command);
+        }
+        let substeps = self.scenario.episode.physics_substeps;
+        let h = dt_s / f64::from(substeps);
+        let mut collided = false;
+        for _ in 0..substeps {
+            // The controller's commands are finite and of this chassis; a refusal would execute a stop.
+            let _ = self.robot.robot.apply(&command, h);
+            self.world.step(h);
+            if self
+                .world
+                .footprint_collides(&self.robot.footprint, &self.robot.robot.ground_truth())
+            {
+                collided = true;
+                break;
+            }
+        }
+        self.steps += 1;
+        self.now = Stamp(self.steps as i64 * self.period_ns);
+        let position = Point::from(self.ground_truth().translation.vector);
+        self.outcome = if collided {
+            Some(Outcome::Collision)
+        } else if (position - self.world.goal()).norm() <= constants.goal_radius_m {
+            Some(Outcome::Success)
+        } else if self.steps >= self.scenario.max_steps() {
+            Some(Outcome::Timeout)
+        } else {
+            None
+        };
+        if self.outcome.is_none() {
+            self.begin_tick();
+        }
+        StepReport {
+            command,
+            outcome: self.outcome,
+        }
+    }
+
+    /// Steps 1–3 of a tick at `self.now`: VLA capture, deliveries, odometry, scan, metrics.
+    fn begin_tick(&mut self) {
+        self.events.clear();
+        self.arrivals.clear();
+        let truth = self.ground_truth();
+        if self.vla.is_due(self.now) {
+            let plan = self.vla.capture(self.now, &truth, &self.world);
+            let send_ns = self.now.0 + (self.scenario.vla.compute_s * 1e9).round() as i64;
+            let decision = self.link.send(send_ns, plan.packet.clone());
+            let (arrival_ns, dropped_by) = match decision {
+                SendDecision::Delivered { arrival_ns } => (Some(arrival_ns), None),
+                SendDecision::DroppedByLoss => (None, Some("loss")),
+                SendDecision::DroppedByBlackout => (None, Some("blackout")),
+                SendDecision::DroppedByOverflow => (None, Some("overflow")),
+            };
+            self.events.push(PacketEvent::Sent {
+                id: plan.packet.id,
+                status: plan.status,
+                arrival_ns,
+                dropped_by,
+            });
+            self.latest_plan = Some(plan);
+        }
+        for packet in self.link.deliver(self.now.0) {
+            self.events.push(PacketEvent::Arrived {
+                id: packet.id,
+                anchor_ns: packet.anchor.0,
+            });
+            self.arrivals.push(packet);
+        }
+        let reported = self.robot.robot.odometry();
+        self.odometry = Odometry {
+            stamp: self.now,
+            pose: reported.pose,
+            twist: reported.twist,
+        };
+        self.lidar.scan(&self.world, &truth, &mut self.ranges);
+        if self.track_metrics {
+            let position = Point::from(truth.translation.vector);
+            self.clearance_m = self.world.clearance_m(&self.robot.footprint, &truth);
+            self.cte_m = self
+                .latest_plan
+                .as_ref()
+                .and_then(|plan| distance_to_polyline_m(position, &plan.world_path))
+                .unwrap_or(0.0);
+        }
+    }
+}
+
+/// The network link's seed for episode `seed` (its own stream, so nothing else shifts it).
+fn network_seed(seed: u64) -> u64 {
+    stream(seed, Stream::Network).next_u64()
+}

@@ -1,0 +1,366 @@
+//! The method (adapter) interface every compared method implements, and the two methods this crate ships.
+//!
+//! A method sits where AsyncShield sits on the robot: each control tick it is told which waypoint packets
+//! arrived, gets the latest odometry and LaserScan, and returns a universal sub-goal for the shared chassis
+//! controller (or `None`: the episode's stop fallback, the same for every method). It never sees the ground
+//! truth, the world or the network, so every method is measured on identical worlds, obstacle motion and
+//! network traces, with the same controller and limits.
+//!
+//! Shipped here (paper §V-A; the full list of DESIGN §7 builds on the same trait):
+//! - [`MethodKind::Naive`]: executes the latest packet as if it had been planned in the frame of the robot at
+//!   arrival, hard switch on every packet.
+//! - [`MethodKind::Reprojection`]: the core pose buffer and re-projection (paper Eq. 1), 0.2 m resampling,
+//!   and pure pursuit on the look-ahead points; no RL.
+//!
+//! Both are the same [`PathFollower`] with a different anchor: the packet's echoed `t_a`, or the arrival
+//! time. That one difference is the paper's "Latency is Geometry" argument.
+
+use std::fmt;
+use std::str::FromStr;
+
+use asyncshield_core::controller::{Chassis, Twist};
+use asyncshield_core::governor::GovernorConfig;
+use asyncshield_core::intent::{
+    IntentConfig, IntentTracker, LOOKAHEAD_POINTS, Lookahead, PacketRejected,
+};
+use asyncshield_core::math::{Point, Pose};
+use asyncshield_core::policy::Subgoal;
+use asyncshield_core::pose_buffer::{PoseBuffer, PoseBufferConfig};
+use asyncshield_core::scan::LaserScan;
+use asyncshield_core::stamp::Stamp;
+
+use crate::vla::WaypointPacket;
+
+/// The odometry sample a method receives: what the robot reports ([`crate::robot::Odometry`]: integrated
+/// from executed velocities, drifting, in the odometry frame) with its robot-clock stamp.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Odometry {
+    /// Robot-clock stamp of the sample.
+    pub stamp: Stamp,
+    /// Pose in the odometry frame.
+    pub pose: Pose,
+    /// Measured body velocity.
+    pub twist: Twist,
+}
+
+/// What a method may know about the episode before it starts.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MethodContext {
+    /// The chassis and its (randomised) limits, as given to the shared controller.
+    pub chassis: Chassis,
+    /// Control period, s.
+    pub control_period_s: f64,
+    /// Circumscribed radius of the robot's footprint, m.
+    pub robot_radius_m: f64,
+    /// Nominal period of the VLA, s (for methods that schedule by chunk).
+    pub vla_period_s: f64,
+}
+
+/// Everything a method gets at one control tick.
+#[derive(Debug, Clone, Copy)]
+pub struct TickInput<'a> {
+    /// Robot-clock time of the tick.
+    pub now: Stamp,
+    /// The latest odometry (stamped `now`).
+    pub odometry: &'a Odometry,
+    /// The latest LaserScan, in ROS geometry with its mounting pose.
+    pub scan: &'a LaserScan<'a>,
+    /// Packets delivered since the previous tick, in arrival order.
+    pub arrivals: &'a [WaypointPacket],
+}
+
+/// A method under test.
+pub trait Method {
+    /// Display name (tables, plots).
+    fn name(&self) -> &str;
+
+    /// Forgets everything and prepares for a new episode.
+    fn reset(&mut self, context: &MethodContext);
+
+    /// One control tick: the sub-goal in the current ego frame (m), or `None` to stop.
+    fn tick(&mut self, input: &TickInput<'_>) -> Option<Subgoal>;
+
+    /// The path the method is following after its last tick, in the current ego frame (for records and
+    /// plots); `out` is cleared first and left empty when there is none.
+    fn executed_intent(&self, out: &mut Vec<Point>);
+
+    /// The safety governor (DESIGN §4.5) the episode applies to this method's commands, after the shared
+    /// controller; asked once per episode, after [`Method::reset`]. `None` (the default): no governor.
+    fn governor(&self) -> Option<GovernorConfig> {
+        None
+    }
+}
+
+/// Which frame a packet's waypoints are taken to be in.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Anchoring {
+    /// The robot's frame at the packet's echoed stamp `t_a` (temporal alignment, paper §III-A).
+    PacketStamp,
+    /// The robot's frame when the packet arrived: stale waypoints executed as if current.
+    Arrival,
+}
+
+/// Odometry history plus the adopted intent: turns packets into look-ahead points every tick.
+#[derive(Debug, Clone)]
+pub struct PathFollower {
+    anchoring: Anchoring,
+    poses: PoseBuffer,
+    tracker: IntentTracker,
+    current_pose: Pose,
+    rejected: u64,
+}
+
+impl PathFollower {
+    /// A follower with the core's default buffer and 0.2 m look-ahead spacing.
+    pub fn new(anchoring: Anchoring) -> Self {
+        Self {
+            anchoring,
+            poses: PoseBuffer::new(PoseBufferConfig::default()),
+            tracker: IntentTracker::new(IntentConfig::default()),
+            current_pose: Pose::identity(),
+            rejected: 0,
+        }
+    }
+
+    /// Forgets the odometry history and the intent.
+    pub fn reset(&mut self) {
+        self.poses.clear();
+        self.tracker.clear();
+        self.current_pose = Pose::identity();
+        self.rejected = 0;
+    }
+
+    /// Records the odometry, offers the arrivals, and returns the look-ahead points in the current frame
+    /// (`None` before the first accepted packet). Rejected packets keep the previous intent.
+    pub fn update(
+        &mut self,
+        odometry: &Odometry,
+        arrivals: &[WaypointPacket],
+    ) -> Option<Lookahead> {
+        // The simulator's odometry is finite and monotonic; a refused sample only means no new history.
+        if self.poses.insert(odometry.stamp, odometry.pose).is_ok() {
+            self.current_pose = odometry.pose;
+        }
+        for packet in arrivals {
+            if self.offer(odometry.stamp, packet).is_err() {
+                self.rejected += 1;
+            }
+        }
+        self.tracker.lookahead(&self.current_pose)
+    }
+
+    fn offer(&mut self, now: Stamp, packet: &WaypointPacket) -> Result<(), PacketRejected> {
+        let anchor = match self.anchoring {
+            Anchoring::PacketStamp => packet.anchor,
+            Anchoring::Arrival => now,
+        };
+        self.tracker.offer(anchor, &packet.waypoints, &self.poses)
+    }
+
+    /// Whether a packet has been adopted.
+    pub fn has_intent(&self) -> bool {
+        self.tracker.intent().is_some()
+    }
+
+    /// Packets refused so far this episode (empty, out of order, anchor not in the buffer).
+    pub fn rejected(&self) -> u64 {
+        self.rejected
+    }
+
+    /// The adopted path re-projected into the current frame; `out` is cleared first.
+    pub fn current_path(&self, out: &mut Vec<Point>) {
+        out.clear();
+        if let Some(intent) = self.tracker.intent() {
+            out.extend(intent.reprojected(&self.current_pose));
+        }
+    }
+}
+
+/// A [`PathFollower`] plus pure pursuit: the sub-goal is the look-ahead point `lookahead_index` (0-based,
+/// at `0.2·(index + 1)` m along the path), which the shared controller steers to.
+#[derive(Debug, Clone)]
+pub struct PurePursuit {
+    name: &'static str,
+    follower: PathFollower,
+    lookahead_index: usize,
+}
+
+/// Default pure-pursuit look-ahead: the last point, 1.0 m along the path.
+pub const PURE_PURSUIT_LOOKAHEAD_INDEX: usize = LOOKAHEAD_POINTS - 1;
+
+impl PurePursuit {
+    /// Pure pursuit on packets anchored by `anchoring`.
+    pub fn new(name: &'static str, anchoring: Anchoring) -> Self {
+        Self {
+            name,
+            follower: PathFollower::new(anchoring),
+            lookahead_index: PURE_PURSUIT_LOOKAHEAD_INDEX,
+        }
+    }
+}
+
+impl Method for PurePursuit {
+    fn name(&self) -> &str {
+        self.name
+    }
+
+    fn reset(&mut self, _context: &MethodContext) {
+        self.follower.reset();
+    }
+
+    fn tick(&mut self, input: &TickInput<'_>) -> Option<Subgoal> {
+        let lookahead = self.follower.update(input.odometry, input.arrivals)?;
+        let target = lookahead.points[self.lookahead_index];
+        Some(Subgoal {
+            dx_m: target.x,
+            dy_m: target.y,
+        })
+    }
+
+    fn executed_intent(&self, out: &mut Vec<Point>) {
+        self.follower.current_path(out);
+    }
+}
+
+/// The methods this crate can build by name.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[non_exhaustive]
+pub enum MethodKind {
+    /// Latest packet executed as if current (paper §V-A "Naive").
+    Naive,
+    /// Core re-projection + resampling + pure pursuit, no RL.
+    Reprojection,
+}
+
+impl MethodKind {
+    /// Every buildable method.
+    pub const ALL: [MethodKind; 2] = [MethodKind::Naive, MethodKind::Reprojection];
+
+    /// The command-line name.
+    pub fn cli_name(self) -> &'static str {
+        match self {
+            MethodKind::Naive => "naive",
+            MethodKind::Reprojection => "reprojection",
+        }
+    }
+
+    /// A fresh instance.
+    pub fn build(self) -> Box<dyn Method + Send> {
+        match self {
+            MethodKind::Naive => Box::new(PurePursuit::new("Naive", Anchoring::Arrival)),
+            MethodKind::Reprojection => Box::new(PurePursuit::new(
+                "Re-projection + pure pursuit",
+                Anchoring::PacketStamp,
+            )),
+        }
+    }
+}
+
+impl fmt::Display for MethodKind {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.cli_name())
+    }
+}
+
+/// A method name that is not one of [`MethodKind::ALL`].
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("unknown method `{0}` (known: naive, reprojection)")]
+pub struct UnknownMethod(pub String);
+
+impl FromStr for MethodKind {
+    type Err = UnknownMethod;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        MethodKind::ALL
+            .into_iter()
+            .find(|k| k.cli_name() == s)
+            .ok_or_else(|| UnknownMethod(s.to_owned()))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use asyncshield_core::math::pose;
+
+    fn odometry(t_ms: i64, x: f64, yaw: f64) -> Odometry {
+        Odometry {
+            stamp: Stamp(t_ms * 1_000_000),
+            pose: pose(x, 0.0, yaw),
+            twist: Twist::default(),
+        }
+    }
+
+    fn packet(anchor_ms: i64) -> WaypointPacket {
+        WaypointPacket {
+            id: 0,
+            anchor: Stamp(anchor_ms * 1_000_000),
+            waypoints: (1..=8).map(|i| Point::new(0.25 * i as f64, 0.0)).collect(),
+        }
+    }
+
+    #[test]
+    fn anchoring_decides_the_frame_of_a_late_packet() {
+        // Between t_a = 0 and the arrival at 500 ms the robot drove 1 m forward and turned left by 90°.
+        let mut aligned = PathFollower::new(Anchoring::PacketStamp);
+        let mut naive = PathFollower::new(Anchoring::Arrival);
+        let turned = std::f64::consts::FRAC_PI_2;
+        for follower in [&mut aligned, &mut naive] {
+            follower.update(&odometry(0, 0.0, 0.0), &[]);
+            assert!(
+                follower.update(&odometry(250, 0.5, 0.0), &[]).is_none(),
+                "no intent before a packet"
+            );
+        }
+        let late = [packet(0)];
+        let aligned_points = aligned
+            .update(&odometry(500, 1.0, turned), &late)
+            .unwrap()
+            .points;
+        let naive_points = naive
+            .update(&odometry(500, 1.0, turned), &late)
+            .unwrap()
+            .points;
+        // Re-projected: the robot stands 1 m along the path, which now runs to its right.
+        assert!(
+            aligned_points[4].x.abs() < 1e-9 && (aligned_points[4].y + 1.0).abs() < 1e-9,
+            "{aligned_points:?}"
+        );
+        // Naive: the whole path is taken to start at the robot and run straight ahead.
+        assert!(
+            (naive_points[4].x - 1.0).abs() < 1e-9 && naive_points[4].y.abs() < 1e-9,
+            "{naive_points:?}"
+        );
+        let mut path = Vec::new();
+        aligned.current_path(&mut path);
+        assert!(
+            (path[0].y - 1.0).abs() < 1e-9,
+            "the anchor origin lies 1 m to the left: {path:?}"
+        );
+        naive.current_path(&mut path);
+        assert!(path[0].coords.norm() < 1e-9);
+    }
+
+    #[test]
+    fn rejected_packets_keep_the_intent_and_are_counted() {
+        let mut follower = PathFollower::new(Anchoring::PacketStamp);
+        follower.update(&odometry(0, 0.0, 0.0), &[]);
+        follower.update(&odometry(50, 0.0, 0.0), &[packet(50)]);
+        let empty = WaypointPacket {
+            id: 1,
+            anchor: Stamp(50 * 1_000_000),
+            waypoints: Vec::new(),
+        };
+        let look = follower.update(&odometry(100, 0.0, 0.0), &[empty, packet(0)]);
+        assert!(look.is_some());
+        assert_eq!(follower.rejected(), 2);
+    }
+
+    #[test]
+    fn method_names_parse() {
+        for kind in MethodKind::ALL {
+            assert_eq!(kind.cli_name().parse::<MethodKind>(), Ok(kind));
+        }
+        assert!("rtc".parse::<MethodKind>().is_err());
+    }
+}

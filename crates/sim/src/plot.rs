@@ -1,0 +1,270 @@
+//! Trajectory figures in the style of the paper's Fig. 3, drawn from an [`EpisodeTrace`].
+//!
+//! One panel shows the map with its static obstacles (grey), the dynamic obstacles at the end of the episode
+//! (orange) with their earlier outlines fading and their centre tracks, the VLA's generated intents (thin
+//! grey), the intents the method actually executed when each packet arrived (thin red: stale for Naive,
+//! re-projected for the aligned methods), the executed path (blue), start, goal and, on a collision, where it
+//! happened. [`draw_panel`] draws into any plotters area so a report can tile many episodes.
+
+use std::path::Path;
+
+use plotters::coord::Shift;
+use plotters::prelude::*;
+
+use crate::episode::PacketEvent;
+use crate::trace::{EpisodeTrace, PartRecord, PoseRecord};
+use asyncshield_core::metrics::Outcome;
+
+/// Why a figure could not be written.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum PlotError {
+    /// The output extension is neither `.png` nor `.svg`.
+    #[error("unsupported figure format `{0}` (use .png or .svg)")]
+    Format(String),
+    /// Drawing or writing failed (e.g. the folder does not exist, or no font is installed for the labels).
+    #[error("cannot draw {path}: {message}")]
+    Draw {
+        /// The output file.
+        path: String,
+        /// The backend's message.
+        message: String,
+    },
+}
+
+/// Side of a single-episode figure, pixels.
+const FIGURE_PX: u32 = 900;
+const STATIC_FILL: RGBColor = RGBColor(150, 150, 150);
+const DYNAMIC_FILL: RGBColor = RGBColor(245, 160, 60);
+const PATH_BLUE: RGBColor = RGBColor(30, 90, 200);
+const INTENT_RED: RGBColor = RGBColor(215, 40, 40);
+const GENERATED_GREY: RGBColor = RGBColor(110, 110, 110);
+/// Seconds between the faded outlines of a dynamic obstacle.
+const GHOST_PERIOD_S: f64 = 2.0;
+
+/// Writes the figure of one episode to `path` (`.png` or `.svg`).
+///
+/// # Errors
+/// [`PlotError`] for an unknown extension or a drawing failure.
+pub fn write_figure(trace: &EpisodeTrace, path: &Path) -> Result<(), PlotError> {
+    let draw_error = |e: &dyn std::fmt::Display| PlotError::Draw {
+        path: path.display().to_string(),
+        message: e.to_string(),
+    };
+    let extension = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .unwrap_or("")
+        .to_ascii_lowercase();
+    match extension.as_str() {
+        "png" => {
+            let root = BitMapBackend::new(path, (FIGURE_PX, FIGURE_PX)).into_drawing_area();
+            draw_panel(&root, trace).map_err(|e| draw_error(&e))?;
+            root.present().map_err(|e| draw_error(&e))
+        }
+        "svg" => {
+            let root = SVGBackend::new(path, (FIGURE_PX, FIGURE_PX)).into_drawing_area();
+            draw_panel(&root, trace).map_err(|e| draw_error(&e))?;
+            root.present().map_err(|e| draw_error(&e))
+        }
+        other => Err(PlotError::Format(other.to_owned())),
+    }
+}
+
+/// A short outcome line: "success in 9.35 s", "collision at 4.20 s", "time-out".
+pub fn outcome_label(trace: &EpisodeTrace) -> String {
+    let s = &trace.summary;
+    match s.outcome {
+        Outcome::Success => format!("success in {:.2} s", s.duration_s),
+        Outcome::Collision => format!("collision at {:.2} s", s.duration_s),
+        Outcome::Timeout => format!("time-out after {:.0} s", s.duration_s),
+    }
+}
+
+/// Draws one episode into `area`, with a caption naming scenario, seed, method and outcome.
+///
+/// # Errors
+/// The backend's error when drawing fails.
+pub fn draw_panel<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    trace: &EpisodeTrace,
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    area.fill(&WHITE)?;
+    let size = trace.map_size_m;
+    let caption = format!(
+        "{} · seed {} · {} — {}",
+        trace.scenario,
+        trace.seed,
+        trace.method,
+        outcome_label(trace)
+    );
+    let mut chart = ChartBuilder::on(area)
+        .caption(caption, ("sans-serif", 18))
+        .margin(12)
+        .x_label_area_size(28)
+        .y_label_area_size(34)
+        .build_cartesian_2d(0.0..size, 0.0..size)?;
+    chart
+        .configure_mesh()
+        .disable_mesh()
+        .x_desc("x (m)")
+        .y_desc("y (m)")
+        .draw()?;
+
+    // Static obstacles, then the dynamic ones: faded outlines every few seconds, their tracks, final pose.
+    for obstacle in trace.obstacles.iter().filter(|o| !o.dynamic) {
+        for outline in outlines(&obstacle.parts, &obstacle.pose) {
+            chart.draw_series(std::iter::once(Polygon::new(outline, STATIC_FILL.filled())))?;
+        }
+    }
+    let dynamic: Vec<_> = trace.obstacles.iter().filter(|o| o.dynamic).collect();
+    let ghost_every = ((GHOST_PERIOD_S / trace.control_period_s).round() as usize).max(1);
+    for (k, obstacle) in dynamic.iter().enumerate() {
+        let poses: Vec<PoseRecord> = trace.steps.iter().map(|s| s.dynamic_obstacles[k]).collect();
+        for pose in poses.iter().step_by(ghost_every) {
+            for outline in outlines(&obstacle.parts, pose) {
+                chart.draw_series(std::iter::once(Polygon::new(
+                    outline,
+                    DYNAMIC_FILL.mix(0.18).filled(),
+                )))?;
+            }
+        }
+        chart.draw_series(std::iter::once(PathElement::new(
+            poses.iter().map(|p| (p.x_m, p.y_m)).collect::<Vec<_>>(),
+            DYNAMIC_FILL.stroke_width(2),
+        )))?;
+        let last = poses.last().copied().unwrap_or(obstacle.pose);
+        for outline in outlines(&obstacle.parts, &last) {
+            chart.draw_series(std::iter::once(Polygon::new(
+                outline,
+                DYNAMIC_FILL.mix(0.85).filled(),
+            )))?;
+        }
+    }
+
+    // Intents: as generated (grey) and as executed at each arrival (red).
+    for plan in &trace.plans {
+        let line: Vec<(f64, f64)> = plan.world_path.iter().map(|p| (p[0], p[1])).collect();
+        chart.draw_series(std::iter::once(PathElement::new(
+            line,
+            GENERATED_GREY.mix(0.45).stroke_width(1),
+        )))?;
+    }
+    let arrivals = trace.steps.iter().filter(|s| {
+        s.events
+            .iter()
+            .any(|e| matches!(e, PacketEvent::Arrived { .. }))
+    });
+    let mut labelled = false;
+    for step in arrivals {
+        let line: Vec<(f64, f64)> = step.executed_intent.iter().map(|p| (p[0], p[1])).collect();
+        let series = chart.draw_series(std::iter::once(PathElement::new(
+            line,
+            INTENT_RED.mix(0.7).stroke_width(1),
+        )))?;
+        if !labelled {
+            series
+                .label("executed intent at arrival")
+                .legend(|(x, y)| PathElement::new([(x, y), (x + 18, y)], INTENT_RED));
+            labelled = true;
+        }
+    }
+
+    // Executed path, start, goal, collision.
+    let path: Vec<(f64, f64)> = trace
+        .steps
+        .iter()
+        .map(|s| (s.ground_truth.x_m, s.ground_truth.y_m))
+        .chain(std::iter::once((
+            trace.final_pose.x_m,
+            trace.final_pose.y_m,
+        )))
+        .collect();
+    chart
+        .draw_series(std::iter::once(PathElement::new(
+            path,
+            PATH_BLUE.stroke_width(3),
+        )))?
+        .label("executed path")
+        .legend(|(x, y)| PathElement::new([(x, y), (x + 18, y)], PATH_BLUE.stroke_width(3)));
+    chart
+        .draw_series(std::iter::once(PathElement::new(
+            Vec::<(f64, f64)>::new(),
+            GENERATED_GREY,
+        )))?
+        .label("generated intent (VLA at t_a)")
+        .legend(|(x, y)| PathElement::new([(x, y), (x + 18, y)], GENERATED_GREY));
+    chart.draw_series(std::iter::once(Polygon::new(
+        circle_points(trace.goal[0], trace.goal[1], trace.goal_radius_m),
+        GREEN.mix(0.3).filled(),
+    )))?;
+    chart
+        .draw_series(std::iter::once(Cross::new(
+            (trace.goal[0], trace.goal[1]),
+            7,
+            GREEN.stroke_width(3),
+        )))?
+        .label("goal")
+        .legend(|(x, y)| Cross::new((x + 9, y), 5, GREEN.stroke_width(2)));
+    chart
+        .draw_series(std::iter::once(Circle::new(
+            (trace.start.x_m, trace.start.y_m),
+            6,
+            PATH_BLUE.filled(),
+        )))?
+        .label("start")
+        .legend(|(x, y)| Circle::new((x + 9, y), 5, PATH_BLUE.filled()));
+    if trace.summary.outcome == Outcome::Collision {
+        let (x, y) = (trace.final_pose.x_m, trace.final_pose.y_m);
+        chart.draw_series(std::iter::once(Polygon::new(
+            circle_points(x, y, trace.robot_radius_m),
+            RED.mix(0.5).filled(),
+        )))?;
+        chart
+            .draw_series(std::iter::once(Cross::new(
+                (x, y),
+                9,
+                BLACK.stroke_width(3),
+            )))?
+            .label("collision")
+            .legend(|(x, y)| Cross::new((x + 9, y), 5, BLACK.stroke_width(2)));
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK.mix(0.4))
+        .position(SeriesLabelPosition::UpperLeft)
+        .label_font(("sans-serif", 13))
+        .draw()?;
+    Ok(())
+}
+
+/// World-frame outlines of an obstacle's parts at `pose` (discs as 40-gons).
+fn outlines(parts: &[PartRecord], pose: &PoseRecord) -> Vec<Vec<(f64, f64)>> {
+    let (c, s) = (pose.yaw_rad.cos(), pose.yaw_rad.sin());
+    let to_world = |p: [f64; 2]| {
+        (
+            pose.x_m + c * p[0] - s * p[1],
+            pose.y_m + s * p[0] + c * p[1],
+        )
+    };
+    parts
+        .iter()
+        .map(|part| match part {
+            PartRecord::Circle { center, radius_m } => {
+                let (x, y) = to_world(*center);
+                circle_points(x, y, *radius_m)
+            }
+            PartRecord::Polygon { vertices } => vertices.iter().map(|v| to_world(*v)).collect(),
+        })
+        .collect()
+}
+
+fn circle_points(x: f64, y: f64, r: f64) -> Vec<(f64, f64)> {
+    (0..40)
+        .map(|k| {
+            let a = std::f64::consts::TAU * k as f64 / 40.0;
+            (x + r * a.cos(), y + r * a.sin())
+        })
+        .collect()
+}

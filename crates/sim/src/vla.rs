@@ -1,0 +1,822 @@
+//! The VLA emulator: the "cloud" that turns what the robot sees at `t_a` into waypoints in the `t_a` ego frame.
+//!
+//! A real cloud VLA looks at a camera frame taken at `t_a`, thinks, and answers with local waypoints relative to
+//! where the robot stood at `t_a`, echoing the odometry stamp of that frame. The emulator does the same with a
+//! planner instead of a network: every `1/rate_hz` seconds it takes the robot's true pose and every obstacle
+//! *as they are at `t_a`*, plans towards the goal on an inflated occupancy grid, shortcuts the grid path,
+//! resamples it at `spacing_m` up to `horizon_m`, optionally adds noise or an intent error, and stamps the
+//! packet `t_a`. The packet then crosses a netem link. The plan keeps `margin_m` from everything at `t_a`; it
+//! turns stale because the robot and the obstacles move on while it travels.
+//!
+//! The camera sees the true world, so planning uses the ground-truth pose; odometry drift enters only on the
+//! robot side, through re-projection with odometry poses (as on the real robot).
+//!
+//! Planning is cheap because it runs inside the 50k steps/s training loop: a static cost-to-goal field
+//! (Dijkstra from the goal over the static grid) is computed once per episode, and each plan is a small A*
+//! from the robot with that field as its (exact-for-static) heuristic. Dynamic obstacles are checked lazily,
+//! per visited cell, instead of being rasterised. The search stops once it is `horizon_m` beyond the robot
+//! (receding horizon: the field stands in for the rest of the way) or at the goal.
+
+use std::cmp::Reverse;
+use std::collections::BinaryHeap;
+
+use asyncshield_core::math::{Point, Pose};
+use asyncshield_core::stamp::Stamp;
+use rand::{Rng, RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::StandardNormal;
+use serde::{Deserialize, Serialize};
+
+use crate::grid::OccupancyGrid;
+use crate::rng::{Stream, stream};
+use crate::scenario::InvalidKey;
+use crate::world::World;
+
+/// Knobs of the VLA emulator (`[vla]` in a scenario).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct VlaConfig {
+    /// Planning rate, Hz. Paper §V-A: "roughly 3 Hz".
+    pub rate_hz: f64,
+    /// Time between capturing `t_a` and sending the packet (model inference), s. The link's delay comes on
+    /// top; the paper's profiles model the whole latency as network delay, hence 0 by default.
+    pub compute_s: f64,
+    /// How far ahead the waypoints reach, m (the VLA's "2–3 m").
+    pub horizon_m: f64,
+    /// Arc-length spacing of the emitted waypoints, m. Deliberately not the 0.2 m of the standard interface,
+    /// so re-sampling on the robot is exercised.
+    pub spacing_m: f64,
+    /// Cell size of the planning grid, m.
+    pub grid_resolution_m: f64,
+    /// Clearance the plan keeps beyond the robot's circumscribed radius, m. Must exceed half a cell diagonal
+    /// so that free cells guarantee a collision-free path (cells are tested at their centres).
+    pub margin_m: f64,
+    /// The search never leaves this disc around the robot, m.
+    pub search_radius_m: f64,
+    /// Cell expansions per plan before the best partial path is taken.
+    pub max_expansions: usize,
+    /// Standard deviation of independent Gaussian noise on every waypoint coordinate, m.
+    pub waypoint_noise_m: f64,
+    /// Probability that a packet carries an intent error: the whole path rotated about the robot.
+    pub intent_error_probability: f64,
+    /// Largest rotation of an intent error, rad (drawn uniformly in `±` this).
+    pub intent_error_yaw_rad: f64,
+}
+
+impl Default for VlaConfig {
+    fn default() -> Self {
+        Self {
+            rate_hz: 3.0,
+            compute_s: 0.0,
+            horizon_m: 2.5,
+            spacing_m: 0.25,
+            grid_resolution_m: 0.1,
+            margin_m: 0.1,
+            search_radius_m: 4.0,
+            max_expansions: 4000,
+            waypoint_noise_m: 0.0,
+            intent_error_probability: 0.0,
+            intent_error_yaw_rad: 0.3,
+        }
+    }
+}
+
+impl VlaConfig {
+    /// Checks every field; the error names the offending key.
+    ///
+    /// # Errors
+    /// [`InvalidKey`] naming the key (`vla.<field>`) and why.
+    pub fn validate(&self) -> Result<(), InvalidKey> {
+        let positive = |key: &str, v: f64| {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err(InvalidKey::new(format!("vla.{key}"), "must be positive"))
+            }
+        };
+        let non_negative = |key: &str, v: f64| {
+            if v.is_finite() && v >= 0.0 {
+                Ok(())
+            } else {
+                Err(InvalidKey::new(
+                    format!("vla.{key}"),
+                    "must be non-negative",
+                ))
+            }
+        };
+        positive("rate_hz", self.rate_hz)?;
+        non_negative("compute_s", self.compute_s)?;
+        positive("horizon_m", self.horizon_m)?;
+        positive("spacing_m", self.spacing_m)?;
+        positive("grid_resolution_m", self.grid_resolution_m)?;
+        if self.margin_m < self.grid_resolution_m * std::f64::consts::FRAC_1_SQRT_2
+            || !self.margin_m.is_finite()
+        {
+            return Err(InvalidKey::new(
+                "vla.margin_m",
+                "must be at least half a grid cell diagonal",
+            ));
+        }
+        positive("search_radius_m", self.search_radius_m)?;
+        if self.search_radius_m < self.horizon_m {
+            return Err(InvalidKey::new(
+                "vla.search_radius_m",
+                "must be at least horizon_m",
+            ));
+        }
+        if self.max_expansions == 0 {
+            return Err(InvalidKey::new("vla.max_expansions", "must be positive"));
+        }
+        non_negative("waypoint_noise_m", self.waypoint_noise_m)?;
+        if !(0.0..=1.0).contains(&self.intent_error_probability) {
+            return Err(InvalidKey::new(
+                "vla.intent_error_probability",
+                "must be in [0, 1]",
+            ));
+        }
+        non_negative("intent_error_yaw_rad", self.intent_error_yaw_rad)
+    }
+
+    /// Time between two captures, ns.
+    pub fn period_ns(&self) -> i64 {
+        (1e9 / self.rate_hz).round() as i64
+    }
+}
+
+/// What the cloud sends: waypoints in the robot's ego frame at `anchor` (x forward, y left, m).
+#[derive(Debug, Clone, PartialEq)]
+pub struct WaypointPacket {
+    /// Sequence number within the episode, from 0.
+    pub id: u64,
+    /// `t_a`: the odometry stamp of the observation the plan was made from, echoed back.
+    pub anchor: Stamp,
+    /// Waypoints in the `t_a` ego frame.
+    pub waypoints: Vec<Point>,
+}
+
+/// How a plan ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PlanStatus {
+    /// The path reaches `horizon_m` (or the goal, if closer).
+    Complete,
+    /// Dynamic obstacles or the expansion budget cut the search; the path leads to the visited cell
+    /// nearest to the goal.
+    Partial,
+    /// No step was possible (the robot is boxed in, or outside the map); the packet has no waypoints and is
+    /// not sent.
+    Empty,
+}
+
+/// One capture: the packet and, for metrics and plots, the same intent in the world frame.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Plan {
+    /// The packet as sent.
+    pub packet: WaypointPacket,
+    /// The robot's position at `t_a` followed by the waypoints, in the world frame (the "generated intent"
+    /// that CTE is measured against).
+    pub world_path: Vec<Point>,
+    /// How the search ended.
+    pub status: PlanStatus,
+}
+
+/// Octile step costs in integer units (exact, so ties and results are platform-independent).
+const STRAIGHT: u32 = 100;
+const DIAGONAL: u32 = 141;
+const UNREACHABLE: u32 = u32::MAX;
+const NEIGHBOURS: [(i32, i32, u32); 8] = [
+    (1, 0, STRAIGHT),
+    (-1, 0, STRAIGHT),
+    (0, 1, STRAIGHT),
+    (0, -1, STRAIGHT),
+    (1, 1, DIAGONAL),
+    (1, -1, DIAGONAL),
+    (-1, 1, DIAGONAL),
+    (-1, -1, DIAGONAL),
+];
+
+/// Per-cell search state, valid when `generation` matches the current search.
+#[derive(Debug, Clone, Copy, Default)]
+struct CellState {
+    generation: u32,
+    g: u32,
+    parent: u32,
+    closed: bool,
+    /// 0 unknown, 1 free, 2 blocked by a dynamic obstacle.
+    dynamic: u8,
+}
+
+/// The emulator of one episode. Reuse it across episodes with [`VlaEmulator::reset`]; it keeps its buffers.
+#[derive(Debug, Clone)]
+pub struct VlaEmulator {
+    config: VlaConfig,
+    robot_radius_m: f64,
+    goal: Point,
+    rng: ChaCha8Rng,
+    next_capture: Stamp,
+    next_id: u64,
+    width: usize,
+    resolution_m: f64,
+    /// Static cells free at `robot_radius + margin`.
+    free: Vec<bool>,
+    /// Cost to the goal over free static cells, in step units.
+    field: Vec<u32>,
+    cells: Vec<CellState>,
+    generation: u32,
+    open: BinaryHeap<Reverse<(u32, u32, u32)>>,
+    nearby: Vec<usize>,
+    cell_path: Vec<u32>,
+    raw: Vec<Point>,
+    smooth: Vec<Point>,
+}
+
+impl VlaEmulator {
+    /// An emulator for `world`, planning for a robot of circumscribed radius `robot_radius_m`, with its
+    /// random numbers from `Stream::Vla` of the episode `seed`.
+    ///
+    /// # Errors
+    /// [`InvalidKey`] when the configuration is invalid.
+    pub fn new(
+        config: &VlaConfig,
+        world: &World,
+        robot_radius_m: f64,
+        seed: u64,
+    ) -> Result<Self, InvalidKey> {
+        config.validate()?;
+        let mut emulator = Self {
+            config: config.clone(),
+            robot_radius_m,
+            goal: world.goal(),
+            rng: stream(seed, Stream::Vla),
+            next_capture: Stamp(0),
+            next_id: 0,
+            width: 0,
+            resolution_m: config.grid_resolution_m,
+            free: Vec::new(),
+            field: Vec::new(),
+            cells: Vec::new(),
+            generation: 0,
+            open: BinaryHeap::new(),
+            nearby: Vec::new(),
+            cell_path: Vec::new(),
+            raw: Vec::new(),
+            smooth: Vec::new(),
+        };
+        emulator.reset(world, robot_radius_m, seed);
+        Ok(emulator)
+    }
+
+    /// Starts a new episode in `world`: rebuilds the static field and restarts the schedule at time zero.
+    pub fn reset(&mut self, world: &World, robot_radius_m: f64, seed: u64) {
+        self.robot_radius_m = robot_radius_m;
+        self.goal = world.goal();
+        self.rng = stream(seed, Stream::Vla);
+        self.next_capture = Stamp(0);
+        self.next_id = 0;
+        let grid = OccupancyGrid::rasterise_static(
+            world,
+            robot_radius_m + self.config.margin_m,
+            self.config.grid_resolution_m,
+        );
+        self.width = grid.width();
+        self.resolution_m = grid.resolution_m();
+        let n = grid.width() * grid.height();
+        self.free.clear();
+        self.free
+            .extend((0..n).map(|i| grid.is_free(i % self.width, i / self.width)));
+        self.cells.clear();
+        self.cells.resize(n, CellState::default());
+        self.generation = 0;
+        self.compute_field();
+    }
+
+    /// The configuration in use.
+    pub fn config(&self) -> &VlaConfig {
+        &self.config
+    }
+
+    /// Whether a capture is due at `now` (the first one is at time zero).
+    pub fn is_due(&self, now: Stamp) -> bool {
+        now >= self.next_capture
+    }
+
+    /// Captures `t_a = now`: plans from the robot's true pose against `world` as it is now and schedules the
+    /// next capture one period later. The random draws per capture are fixed in number, so the noise of
+    /// later packets never depends on the plans of earlier ones.
+    pub fn capture(&mut self, now: Stamp, robot: &Pose, world: &World) -> Plan {
+        self.next_capture = Stamp(self.next_capture.0 + self.config.period_ns());
+        let packet_seed = self.rng.next_u64();
+        let status = self.plan_world_path(robot, world);
+        let mut packet_rng = ChaCha8Rng::seed_from_u64(packet_seed);
+        let rotation_rad = if packet_rng.random_bool(self.config.intent_error_probability) {
+            packet_rng.random_range(-1.0..=1.0) * self.config.intent_error_yaw_rad
+        } else {
+            0.0
+        };
+        let rotation = nalgebra::UnitComplex::new(rotation_rad);
+        let noise_m = self.config.waypoint_noise_m;
+        let waypoints: Vec<Point> = self
+            .smooth
+            .iter()
+            .map(|p| {
+                let ego = rotation * robot.inverse_transform_point(p);
+                if noise_m > 0.0 {
+                    let (nx, ny): (f64, f64) = (
+                        packet_rng.sample(StandardNormal),
+                        packet_rng.sample(StandardNormal),
+                    );
+                    Point::new(ego.x + noise_m * nx, ego.y + noise_m * ny)
+                } else {
+                    ego
+                }
+            })
+            .collect();
+        let mut world_path = Vec::with_capacity(waypoints.len() + 1);
+        world_path.push(Point::from(robot.translation.vector));
+        world_path.extend(waypoints.iter().map(|p| robot * p));
+        let id = self.next_id;
+        self.next_id += 1;
+        Plan {
+            packet: WaypointPacket {
+                id,
+                anchor: now,
+                waypoints,
+            },
+            world_path,
+            status,
+        }
+    }
+
+    /// A privileged plan: the path the VLA would send if `t_a` were now and the network were perfect, in the
+    /// world frame, without noise and without touching the schedule or the random stream (the A2C2
+    /// expert, DESIGN §7).
+    pub fn plan_now(&mut self, robot: &Pose, world: &World) -> &[Point] {
+        self.plan_world_path(robot, world);
+        &self.smooth
+    }
+
+    /// Plans into `self.smooth`: the waypoints in the world frame, spaced `spacing_m` from the robot.
+    fn plan_world_path(&mut self, robot: &Pose, world: &World) -> PlanStatus {
+        self.smooth.clear();
+        let start = Point::from(robot.translation.vector);
+        let Some(start_cell) = self.cell_of(&start) else {
+            return PlanStatus::Empty;
+        };
+        let inflation_m = self.robot_radius_m + self.config.margin_m;
+        let reach_m = self.config.search_radius_m + inflation_m;
+        self.nearby.clear();
+        self.nearby
+            .extend(world.obstacles().iter().enumerate().filter_map(|(i, o)| {
+                let c = Point::from(o.pose().translation.vector);
+                (o.is_dynamic() && (c - start).norm() <= reach_m + o.bounding_radius_m())
+                    .then_some(i)
+            }));
+        let complete = self.search(start_cell, &start, world);
+        self.raw.clear();
+        self.raw.push(start);
+        let goal_cell = self.cell_of(&self.goal);
+        for &cell in self.cell_path.iter().skip(1) {
+            if Some(cell) == goal_cell {
+                self.raw.push(self.goal);
+            } else {
+                self.raw.push(self.centre(cell));
+            }
+        }
+        self.shortcut(world);
+        self.resample();
+        match (self.smooth.is_empty(), complete) {
+            (true, _) => PlanStatus::Empty,
+            (false, true) => PlanStatus::Complete,
+            (false, false) => PlanStatus::Partial,
+        }
+    }
+
+    /// Dijkstra from the goal over the free static cells (no corner cutting), into `self.field`.
+    fn compute_field(&mut self) {
+        let n = self.free.len();
+        self.field.clear();
+        self.field.resize(n, UNREACHABLE);
+        let Some(goal) = self.cell_of(&self.goal) else {
+            return;
+        };
+        self.open.clear();
+        self.field[goal as usize] = 0;
+        self.open.push(Reverse((0, goal, 0)));
+        while let Some(Reverse((cost, cell, _))) = self.open.pop() {
+            if cost > self.field[cell as usize] {
+                continue;
+            }
+            for (dx, dy, step) in NEIGHBOURS {
+                let Some(next) = self.neighbour(cell, dx, dy) else {
+                    continue;
+                };
+                if !self.free[next as usize]
+                    || !self.diagonal_allowed(cell, dx, dy, |c| self.free[c as usize])
+                {
+                    continue;
+                }
+                let candidate = cost + step;
+                if candidate < self.field[next as usize] {
+                    self.field[next as usize] = candidate;
+                    self.open.push(Reverse((candidate, next, 0)));
+                }
+            }
+        }
+    }
+
+    /// A* from `start_cell` with the static field as heuristic; fills `self.cell_path` (start first) and
+    /// returns whether it reached the horizon or the goal.
+    fn search(&mut self, start_cell: u32, start: &Point, world: &World) -> bool {
+        self.generation = self.generation.wrapping_add(1);
+        if self.generation == 0 {
+            self.cells.fill(CellState::default());
+            self.generation = 1;
+        }
+        self.open.clear();
+        self.cell_path.clear();
+        let horizon_units =
+            ((self.config.horizon_m * 1.25 / self.resolution_m) * STRAIGHT as f64) as u32;
+        let goal_cell = self.cell_of(&self.goal);
+        let start_escaping = self.blocked(start_cell, world);
+        let start_state = self.state(start_cell);
+        start_state.g = 0;
+        start_state.parent = start_cell;
+        self.open
+            .push(Reverse((self.field[start_cell as usize], 0, start_cell)));
+        let (mut best, mut best_h) = (start_cell, self.field[start_cell as usize]);
+        let mut expansions = 0;
+        let mut complete = false;
+        while let Some(Reverse((_, g, cell))) = self.open.pop() {
+            let state = self.state(cell);
+            if state.closed || g > state.g {
+                continue;
+            }
+            state.closed = true;
+            let h = self.field[cell as usize];
+            if h < best_h {
+                (best, best_h) = (cell, h);
+            }
+            if Some(cell) == goal_cell || g >= horizon_units {
+                best = cell;
+                complete = true;
+                break;
+            }
+            expansions += 1;
+            if expansions > self.config.max_expansions {
+                break;
+            }
+            let escaping = (cell == start_cell && start_escaping) || self.blocked(cell, world);
+            for (dx, dy, step) in NEIGHBOURS {
+                let Some(next) = self.neighbour(cell, dx, dy) else {
+                    continue;
+                };
+                if (self.centre(next) - start).norm() > self.config.search_radius_m {
+                    continue;
+                }
+                let passable = |emulator: &mut Self, c: u32| {
+                    !emulator.blocked(c, world) || (escaping && !emulator.hard_blocked(c, world))
+                };
+                if !passable(self, next) {
+                    continue;
+                }
+                if dx != 0 && dy != 0 {
+                    let (Some(a), Some(b)) =
+                        (self.neighbour(cell, dx, 0), self.neighbour(cell, 0, dy))
+                    else {
+                        continue;
+                    };
+                    if !passable(self, a) || !passable(self, b) {
+                        continue;
+                    }
+                }
+                // Cells the static field cannot reach lead nowhere, except escape cells inside the margin,
+                // which are ranked by straight-line distance to the goal.
+                let h_next = match self.field[next as usize] {
+                    UNREACHABLE if !escaping => continue,
+                    UNREACHABLE => self.straight_units(next),
+                    field => field,
+                };
+                let candidate = g + step;
+                let state = self.state(next);
+                if !state.closed && candidate < state.g {
+                    state.g = candidate;
+                    state.parent = cell;
+                    self.open
+                        .push(Reverse((candidate.saturating_add(h_next), candidate, next)));
+                }
+            }
+        }
+        let mut cell = best;
+        loop {
+            self.cell_path.push(cell);
+            let parent = self.cells[cell as usize].parent;
+            if cell == start_cell || parent == cell {
+                break;
+            }
+            cell = parent;
+        }
+        self.cell_path.reverse();
+        complete
+    }
+
+    /// Greedy line-of-sight shortcuts of `self.raw` (robot position first) into `self.raw` itself.
+    fn shortcut(&mut self, world: &World) {
+        if self.raw.len() <= 2 {
+            return;
+        }
+        // `smooth` is scratch here; `resample` refills it.
+        self.smooth.clear();
+        self.smooth.push(self.raw[0]);
+        let mut i = 0;
+        while i < self.raw.len() - 1 {
+            let mut j = i + 1;
+            while j + 1 < self.raw.len() && self.segment_free(self.raw[i], self.raw[j + 1], world) {
+                j += 1;
+            }
+            self.smooth.push(self.raw[j]);
+            i = j;
+        }
+        std::mem::swap(&mut self.raw, &mut self.smooth);
+    }
+
+    /// Resamples `self.raw` at `spacing_m` from its start up to `horizon_m` into `self.smooth`; a shorter
+    /// path ends with its last point.
+    fn resample(&mut self) {
+        self.smooth.clear();
+        let (spacing, horizon) = (self.config.spacing_m, self.config.horizon_m);
+        let mut next_s = spacing;
+        let mut travelled = 0.0;
+        for pair in self.raw.windows(2) {
+            let (a, b) = (pair[0], pair[1]);
+            let length = (b - a).norm();
+            while next_s <= travelled + length + 1e-9 && next_s <= horizon + 1e-9 {
+                let fraction = if length > 0.0 {
+                    ((next_s - travelled) / length).clamp(0.0, 1.0)
+                } else {
+                    1.0
+                };
+                self.smooth.push(a + (b - a) * fraction);
+                next_s += spacing;
+            }
+            travelled += length;
+        }
+        if let Some(&end) = self.raw.last()
+            && travelled < horizon
+            && travelled > 1e-6
+            && self
+                .smooth
+                .last()
+                .is_none_or(|last| (last - end).norm() > 1e-6)
+        {
+            self.smooth.push(end);
+        }
+    }
+
+    fn segment_free(&mut self, a: Point, b: Point, world: &World) -> bool {
+        let samples = ((b - a).norm() / (0.5 * self.resolution_m)).ceil().max(1.0) as usize;
+        (0..=samples).all(|k| {
+            let p = a + (b - a) * (k as f64 / samples as f64);
+            self.cell_of(&p)
+                .is_some_and(|cell| !self.blocked(cell, world))
+        })
+    }
+
+    /// Occupied at `robot_radius + margin` by the static map or a nearby dynamic obstacle.
+    fn blocked(&mut self, cell: u32, world: &World) -> bool {
+        if !self.free[cell as usize] {
+            return true;
+        }
+        let centre = self.centre(cell);
+        let inflation_m = self.robot_radius_m + self.config.margin_m;
+        let state = state_of(&mut self.cells, self.generation, cell);
+        if state.dynamic == 0 {
+            let hit = self
+                .nearby
+                .iter()
+                .any(|&i| world.obstacles()[i].is_within(&centre, inflation_m));
+            state.dynamic = if hit { 2 } else { 1 };
+        }
+        state.dynamic == 2
+    }
+
+    /// Within the robot radius of a wall or any obstacle: not even an escape may pass.
+    fn hard_blocked(&self, cell: u32, world: &World) -> bool {
+        let centre = self.centre(cell);
+        world.bounds().wall_distance(&centre) <= self.robot_radius_m
+            || world
+                .obstacles()
+                .iter()
+                .any(|o| o.is_within(&centre, self.robot_radius_m))
+    }
+
+    fn state(&mut self, cell: u32) -> &mut CellState {
+        state_of(&mut self.cells, self.generation, cell)
+    }
+
+    /// Straight-line distance from `cell` to the goal in step units.
+    fn straight_units(&self, cell: u32) -> u32 {
+        ((self.centre(cell) - self.goal).norm() / self.resolution_m * STRAIGHT as f64) as u32
+    }
+
+    fn diagonal_allowed(&self, cell: u32, dx: i32, dy: i32, free: impl Fn(u32) -> bool) -> bool {
+        if dx == 0 || dy == 0 {
+            return true;
+        }
+        match (self.neighbour(cell, dx, 0), self.neighbour(cell, 0, dy)) {
+            (Some(a), Some(b)) => free(a) && free(b),
+            _ => false,
+        }
+    }
+
+    fn neighbour(&self, cell: u32, dx: i32, dy: i32) -> Option<u32> {
+        let (x, y) = (
+            (cell as usize % self.width) as i64 + dx as i64,
+            (cell as usize / self.width) as i64 + dy as i64,
+        );
+        let height = (self.free.len() / self.width.max(1)) as i64;
+        (x >= 0 && y >= 0 && x < self.width as i64 && y < height)
+            .then(|| (y as usize * self.width + x as usize) as u32)
+    }
+
+    fn cell_of(&self, p: &Point) -> Option<u32> {
+        let (fx, fy) = (p.x / self.resolution_m, p.y / self.resolution_m);
+        let height = self.free.len() / self.width.max(1);
+        (fx >= 0.0 && fy >= 0.0 && fx < self.width as f64 && fy < height as f64)
+            .then(|| (fy as usize * self.width + fx as usize) as u32)
+    }
+
+    fn centre(&self, cell: u32) -> Point {
+        let (x, y) = (cell as usize % self.width, cell as usize / self.width);
+        Point::new(
+            (x as f64 + 0.5) * self.resolution_m,
+            (y as f64 + 0.5) * self.resolution_m,
+        )
+    }
+}
+
+/// The search state of `cell`, reset lazily when it belongs to an older search.
+fn state_of(cells: &mut [CellState], generation: u32, cell: u32) -> &mut CellState {
+    let state = &mut cells[cell as usize];
+    if state.generation != generation {
+        *state = CellState {
+            generation,
+            g: u32::MAX,
+            parent: cell,
+            closed: false,
+            dynamic: 0,
+        };
+    }
+    state
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::footprint::Footprint;
+    use crate::world::WorldConfig;
+    use asyncshield_core::math::pose;
+
+    const RADIUS_M: f64 = 0.2;
+
+    /// Whether the disc robot touches anything anywhere on the polyline (sampled every 2 cm).
+    fn path_collides(world: &World, path: &[Point]) -> Option<Point> {
+        let disc = Footprint::circle(RADIUS_M).unwrap();
+        path.windows(2).find_map(|w| {
+            let samples = ((w[1] - w[0]).norm() / 0.02).ceil().max(1.0) as usize;
+            (0..=samples)
+                .map(|k| w[0] + (w[1] - w[0]) * (k as f64 / samples as f64))
+                .find(|p| world.footprint_collides(&disc, &pose(p.x, p.y, 0.0)))
+        })
+    }
+
+    #[test]
+    fn plans_are_collision_free_against_the_world_at_t_a() {
+        let disc = Footprint::circle(RADIUS_M).unwrap();
+        let mut complete = 0;
+        let mut plans = 0;
+        for seed in 0..12 {
+            let mut world = World::generate(&WorldConfig::paper_eval(), seed).unwrap();
+            let mut vla = VlaEmulator::new(&VlaConfig::default(), &world, RADIUS_M, seed).unwrap();
+            let mut rng = ChaCha8Rng::seed_from_u64(seed + 1000);
+            for capture in 0..8 {
+                // Robot somewhere free (not only at the start), obstacles wherever their walk took them.
+                world.step(0.7);
+                let robot = loop {
+                    let p = pose(
+                        rng.random_range(0.5..9.5),
+                        rng.random_range(0.5..9.5),
+                        rng.random_range(-3.0..3.0),
+                    );
+                    if world.clearance_m(&disc, &p) > 0.05 {
+                        break p;
+                    }
+                };
+                let plan = vla.capture(Stamp(capture), &robot, &world);
+                plans += 1;
+                if plan.status == PlanStatus::Complete {
+                    complete += 1;
+                }
+                if let Some(hit) = path_collides(&world, &plan.world_path) {
+                    panic!(
+                        "seed {seed} capture {capture}: plan from {robot} touches an obstacle at {hit}"
+                    );
+                }
+                // Waypoints: in the t_a ego frame, 0.25 m apart along the path, within the horizon.
+                let mut previous = Point::origin();
+                for (i, w) in plan.packet.waypoints.iter().enumerate() {
+                    let step = (w - previous).norm();
+                    assert!(
+                        step <= 0.25 + 1e-9,
+                        "seed {seed}: waypoint {i} is {step} m from the previous one"
+                    );
+                    assert!((robot * w - plan.world_path[i + 1]).norm() < 1e-9);
+                    previous = *w;
+                }
+                assert!(plan.packet.waypoints.len() <= 10);
+            }
+        }
+        assert!(
+            complete * 10 >= plans * 7,
+            "only {complete} of {plans} plans reached the horizon"
+        );
+    }
+
+    #[test]
+    fn near_the_goal_the_plan_ends_at_the_goal() {
+        let world = World::generate(&WorldConfig::paper_eval(), 3).unwrap();
+        let mut vla = VlaEmulator::new(&VlaConfig::default(), &world, RADIUS_M, 3).unwrap();
+        let goal = world.goal();
+        // Approach along the static field: start 1 m away on the line the planner itself takes.
+        let far = vla.capture(Stamp(0), &world.start(), &world);
+        assert_eq!(far.status, PlanStatus::Complete);
+        let heading = (far.world_path[2] - far.world_path[1])
+            .y
+            .atan2((far.world_path[2] - far.world_path[1]).x);
+        let mut robot = None;
+        for k in 0..40 {
+            let p = goal
+                + nalgebra::Vector2::new(heading.cos(), heading.sin()) * (-1.0 + 0.01 * k as f64);
+            let candidate = pose(p.x, p.y, heading);
+            if world.clearance_m(&Footprint::circle(RADIUS_M).unwrap(), &candidate) > 0.15 {
+                robot = Some(candidate);
+                break;
+            }
+        }
+        let robot = robot.expect("a free pose near the goal");
+        let plan = vla.capture(Stamp(1), &robot, &world);
+        let last = *plan.world_path.last().unwrap();
+        assert!(
+            (last - goal).norm() < 1e-9,
+            "plan ends at {last}, goal {goal}"
+        );
+        assert_eq!(plan.status, PlanStatus::Complete);
+    }
+
+    #[test]
+    fn noise_and_schedule_are_seeded_and_fixed_per_packet() {
+        let world = World::generate(&WorldConfig::paper_eval(), 5).unwrap();
+        let config = VlaConfig {
+            waypoint_noise_m: 0.05,
+            intent_error_probability: 0.5,
+            ..VlaConfig::default()
+        };
+        let run = |seed| {
+            let mut vla = VlaEmulator::new(&config, &world, RADIUS_M, seed).unwrap();
+            assert!(vla.is_due(Stamp(0)));
+            let first = vla.capture(Stamp(0), &world.start(), &world);
+            assert!(
+                !vla.is_due(Stamp(config.period_ns() - 1)) && vla.is_due(Stamp(config.period_ns()))
+            );
+            (
+                first,
+                vla.capture(Stamp(config.period_ns()), &world.start(), &world),
+            )
+        };
+        assert_eq!(run(1), run(1));
+        assert_ne!(run(1).0.packet.waypoints, run(2).0.packet.waypoints);
+        // The second packet's noise does not depend on the first packet's path.
+        let mut vla = VlaEmulator::new(&config, &world, RADIUS_M, 1).unwrap();
+        let elsewhere = pose(5.0, 5.0, 0.0);
+        vla.capture(Stamp(0), &elsewhere, &world);
+        let second = vla.capture(Stamp(config.period_ns()), &world.start(), &world);
+        assert_eq!(second.packet.waypoints, run(1).1.packet.waypoints);
+    }
+
+    #[test]
+    fn invalid_configuration_names_the_key() {
+        let err = VlaConfig {
+            margin_m: 0.01,
+            ..VlaConfig::default()
+        }
+        .validate()
+        .unwrap_err();
+        assert_eq!(err.key, "vla.margin_m");
+        let err = VlaConfig {
+            rate_hz: f64::NAN,
+            ..VlaConfig::default()
+        }
+        .validate()
+        .unwrap_err();
+        assert_eq!(err.key, "vla.rate_hz");
+    }
+}
