@@ -100,10 +100,13 @@ pub fn write_figure(evaluation: &Evaluation, models: &Models, dir: &Path) -> Res
     }
     let png = dir.join("fig3.png");
     let draw_error = |e: &dyn std::fmt::Display| FigureError::Draw { path: png.display().to_string(), message: e.to_string() };
-    let root = BitMapBackend::new(&png, (PANEL_PX * methods.len() as u32, PANEL_PX * seeds.len() as u32)).into_drawing_area();
-    for (area, trace) in root.split_evenly((seeds.len(), methods.len())).iter().zip(&traces) {
-        draw_panel(area, trace).map_err(|e| draw_error(&e))?;
+    {
+        let size_px = (PANEL_PX * methods.len() as u32, PANEL_PX * seeds.len() as u32);
+        let root = BitMapBackend::new(&png, size_px).into_drawing_area();
+        for (area, trace) in root.split_evenly((seeds.len(), methods.len())).iter().zip(&traces) {
+            draw_panel(area, trace).map_err(|e| draw_error(&e))?;
+        }
+        root.present().map_err(|e| draw_error(&e))?;
     }
-    root.present().map_err(|e| draw_error(&e))?;
     Ok(Figure { scenario: scenario.name.clone(), seeds, methods, png, mcaps })
 }
