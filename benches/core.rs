@@ -3,17 +3,25 @@
 //! Run: `cargo bench --bench core`. The policy is the committed 154→256→256→2 fixture
 //! (`crates/core/fixtures/bench_mlp.onnx`, random weights); `plain_matvec` multiplies the same weights
 //! (bias included, activations left out) in straightforward Rust as the lower bound for inference.
+//!
+//! Every benchmark runs twice: with criterion's wall clock, and as `on_cpu/…` with the benchmark thread's
+//! CPU time (`CLOCK_THREAD_CPUTIME_ID`), which leaves out the time the thread sat preempted — on a shared
+//! 2-core machine that time, not the code, dominates wall-clock medians.
 
 use asyncshield::core::controller::{Chassis, Controller, TrackingGains};
 use asyncshield::core::governor::{GovernorConfig, govern};
 use asyncshield::core::intent::{Intent, IntentConfig};
 use asyncshield::core::math::{Point, Pose, pose};
-use asyncshield::core::observation::{LIDAR_BINS, LidarBins, ObservationConfig, lidar_bins, observation};
+use asyncshield::core::observation::{
+    LIDAR_BINS, LidarBins, ObservationConfig, lidar_bins, observation,
+};
 use asyncshield::core::policy::{OnnxPolicy, Policy, fixtures};
 use asyncshield::core::pose_buffer::PoseBuffer;
 use asyncshield::core::scan::LaserScan;
 use asyncshield::core::stamp::Stamp;
+use criterion::measurement::{Measurement, ValueFormatter, WallTime};
 use criterion::{Criterion, criterion_group, criterion_main};
+use rustix::time::{ClockId, clock_gettime};
 use std::f32::consts::PI;
 use std::hint::black_box;
 use tract_onnx::prelude::Framework;
@@ -25,17 +33,26 @@ fn pose_buffer() -> PoseBuffer {
     let mut buffer = PoseBuffer::default();
     for i in 0..1000 {
         let t = i as f64 * 0.01;
-        buffer.insert(Stamp::from_secs_f64(t), pose(0.5 * t, 0.1 * t * t, 0.2 * t)).unwrap();
+        buffer
+            .insert(Stamp::from_secs_f64(t), pose(0.5 * t, 0.1 * t * t, 0.2 * t))
+            .unwrap();
     }
     buffer
 }
 
 /// A 12-point VLA packet at 0.25 m spacing curving left, anchored 0.6 s before the current pose.
 fn intent(buffer: &PoseBuffer) -> (Intent, Pose) {
-    let waypoints: Vec<Point> =
-        (1..=12).map(|i| Point::new(0.25 * i as f64, 0.02 * (i * i) as f64)).collect();
+    let waypoints: Vec<Point> = (1..=12)
+        .map(|i| Point::new(0.25 * i as f64, 0.02 * (i * i) as f64))
+        .collect();
     let anchor = buffer.lookup(Stamp::from_secs_f64(9.39)).unwrap();
-    let intent = Intent::new(Stamp::from_secs_f64(9.39), anchor, &waypoints, &IntentConfig::default()).unwrap();
+    let intent = Intent::new(
+        Stamp::from_secs_f64(9.39),
+        anchor,
+        &waypoints,
+        &IntentConfig::default(),
+    )
+    .unwrap();
     (intent, buffer.newest().unwrap().1)
 }
 
@@ -45,7 +62,10 @@ fn ranges_360() -> Vec<f32> {
         .map(|i| match i % 97 {
             13 => f32::NAN,
             41 => f32::INFINITY,
-            _ => 2.0 + (3.0 * i as f32).to_radians().sin() + 0.5 * (7.0 * i as f32).to_radians().cos(),
+            _ => {
+                2.0 + (3.0 * i as f32).to_radians().sin()
+                    + 0.5 * (7.0 * i as f32).to_radians().cos()
+            }
         })
         .collect()
 }
@@ -65,13 +85,21 @@ fn scan(ranges: &[f32]) -> LaserScan<'_> {
 
 /// The bench model's dense layers, read from the ONNX initializers: `(weights [in × out], bias [out])`.
 fn dense_layers() -> Vec<(Vec<f32>, Vec<f32>)> {
-    let proto = tract_onnx::onnx().proto_model_for_path(fixtures::BENCH_MLP_PATH).unwrap();
+    let proto = tract_onnx::onnx()
+        .proto_model_for_path(fixtures::BENCH_MLP_PATH)
+        .unwrap();
     let graph = proto.graph.unwrap();
     let floats = |name: &str| -> Vec<f32> {
         let tensor = graph.initializer.iter().find(|t| t.name == name).unwrap();
-        tensor.raw_data.chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect()
+        tensor
+            .raw_data
+            .chunks_exact(4)
+            .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+            .collect()
     };
-    (0..3).map(|i| (floats(&format!("w{i}")), floats(&format!("b{i}")))).collect()
+    (0..3)
+        .map(|i| (floats(&format!("w{i}")), floats(&format!("b{i}"))))
+        .collect()
 }
 
 /// `out = b + xᵀW` with row-major `W` (one axpy per input), the straightforward dense layer.
@@ -84,21 +112,64 @@ fn dense(x: &[f32], weights: &[f32], bias: &[f32], out: &mut [f32]) {
     }
 }
 
-fn benches(c: &mut Criterion) {
+/// Criterion measurement of the benchmark thread's CPU time (`CLOCK_THREAD_CPUTIME_ID`), in nanoseconds.
+struct OnCpuTime;
+
+fn thread_cpu_ns() -> u64 {
+    let t = clock_gettime(ClockId::ThreadCPUTime);
+    t.tv_sec as u64 * 1_000_000_000 + t.tv_nsec as u64
+}
+
+impl Measurement for OnCpuTime {
+    type Intermediate = u64;
+    type Value = u64;
+
+    fn start(&self) -> u64 {
+        thread_cpu_ns()
+    }
+
+    fn end(&self, started: u64) -> u64 {
+        thread_cpu_ns().saturating_sub(started)
+    }
+
+    fn add(&self, a: &u64, b: &u64) -> u64 {
+        a + b
+    }
+
+    fn zero(&self) -> u64 {
+        0
+    }
+
+    fn to_f64(&self, value: &u64) -> f64 {
+        *value as f64
+    }
+
+    fn formatter(&self) -> &dyn ValueFormatter {
+        // Values are nanoseconds, exactly what the wall-clock formatter expects.
+        const WALL: &WallTime = &WallTime;
+        WALL.formatter()
+    }
+}
+
+fn benches<M: Measurement + 'static>(c: &mut Criterion<M>, prefix: &str) {
     let buffer = pose_buffer();
-    c.bench_function("pose_buffer_lookup", |b| {
-        b.iter(|| buffer.lookup(black_box(Stamp::from_secs_f64(7.123_456))).unwrap())
+    c.bench_function(&format!("{prefix}pose_buffer_lookup"), |b| {
+        b.iter(|| {
+            buffer
+                .lookup(black_box(Stamp::from_secs_f64(7.123_456)))
+                .unwrap()
+        })
     });
 
     let (mut packet, current) = intent(&buffer);
-    c.bench_function("reproject_resample_12pt", |b| {
+    c.bench_function(&format!("{prefix}reproject_resample_12pt"), |b| {
         b.iter(|| packet.lookahead(black_box(&current), 0.2))
     });
 
     let ranges = ranges_360();
     let config = ObservationConfig::default();
     let mut bins: LidarBins = [0.0; LIDAR_BINS];
-    c.bench_function("observation_360_beams", |b| {
+    c.bench_function(&format!("{prefix}observation_360_beams"), |b| {
         b.iter(|| {
             lidar_bins(black_box(&scan(&ranges)), &config, &mut bins).unwrap();
             observation(&packet.lookahead(&current, 0.2), &bins)
@@ -107,11 +178,13 @@ fn benches(c: &mut Criterion) {
 
     let mut policy = OnnxPolicy::from_path(fixtures::BENCH_MLP_PATH).unwrap();
     let obs = observation(&packet.lookahead(&current, 0.2), &bins);
-    c.bench_function("tract_mlp_154_256_256_2", |b| b.iter(|| policy.subgoal(black_box(&obs)).unwrap()));
+    c.bench_function(&format!("{prefix}tract_mlp_154_256_256_2"), |b| {
+        b.iter(|| policy.subgoal(black_box(&obs)).unwrap())
+    });
 
     let layers = dense_layers();
     let (mut h1, mut h2, mut out) = (vec![0.0f32; 256], vec![0.0f32; 256], vec![0.0f32; 2]);
-    c.bench_function("plain_matvec_154_256_256_2", |b| {
+    c.bench_function(&format!("{prefix}plain_matvec_154_256_256_2"), |b| {
         b.iter(|| {
             dense(black_box(&obs), &layers[0].0, &layers[0].1, &mut h1);
             dense(&h1, &layers[1].0, &layers[1].1, &mut h2);
@@ -123,7 +196,7 @@ fn benches(c: &mut Criterion) {
     let mut controller = Controller::new(Chassis::default(), TrackingGains::default());
     let governor = GovernorConfig::default();
     let mut hits = Vec::with_capacity(ranges.len());
-    c.bench_function("full_tick", |b| {
+    c.bench_function(&format!("{prefix}full_tick"), |b| {
         b.iter(|| {
             let current = buffer.newest().unwrap().1;
             let look = packet.lookahead(black_box(&current), 0.2);
@@ -139,5 +212,18 @@ fn benches(c: &mut Criterion) {
     });
 }
 
-criterion_group!(core_benches, benches);
-criterion_main!(core_benches);
+fn wall_clock(c: &mut Criterion) {
+    benches(c, "");
+}
+
+fn on_cpu(c: &mut Criterion<OnCpuTime>) {
+    benches(c, "on_cpu/");
+}
+
+criterion_group!(wall_clock_benches, wall_clock);
+criterion_group! {
+    name = on_cpu_benches;
+    config = Criterion::default().with_measurement(OnCpuTime);
+    targets = on_cpu
+}
+criterion_main!(wall_clock_benches, on_cpu_benches);

@@ -208,7 +208,8 @@ impl LaserScan<'_> {
     }
 }
 
-/// Beams between exact `sin_cos` evaluations in [`LaserScan::beams_in_base`] (error stays below 1e-13).
+/// Beams between exact `sin_cos` evaluations in [`LaserScan::beams_in_base`] (direction error stays
+/// below 1e-12; tested over 36 000 beams).
 pub const RESEED_BEAMS: usize = 64;
 
 #[cfg(test)]
