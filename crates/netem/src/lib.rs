@@ -4,7 +4,8 @@
 //! One vocabulary serves two clocks:
 //! - the simulator drives a [`Link`] in virtual time (`now_ns`, robot-clock nanoseconds), deterministic for a
 //!   given profile and seed;
-//! - the `relay` feature runs the same models in real time between two Zenoh keys (see `relay`).
+//! - the `relay` feature (on by default) runs the same models in real time between two Zenoh keys
+//!   (`relay::run`, and the `asyncshield-netem relay` binary).
 //!
 //! A [`Profile`] (TOML, presets [`PRESETS`]) describes delay, loss and blackouts, with any number allowed to be
 //! a per-episode range. [`Profile::episode`] draws the concrete [`EpisodeModel`] of one episode from a seed, and
@@ -20,6 +21,8 @@ mod link;
 mod loss;
 mod param;
 mod profile;
+#[cfg(feature = "relay")]
+pub mod relay;
 mod rng;
 mod tc;
 

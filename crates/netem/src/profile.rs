@@ -259,6 +259,22 @@ mod tests {
     }
 
     #[test]
+    fn profiles_and_episodes_round_trip_through_toml() {
+        for name in PRESETS {
+            let profile = Profile::preset(name).unwrap();
+            let text = toml::to_string(&profile).unwrap();
+            assert_eq!(Profile::parse(&text, name).unwrap(), profile, "{text}");
+            let episode = profile.episode(9);
+            let text = toml::to_string(&episode).unwrap();
+            assert_eq!(
+                toml::from_str::<EpisodeModel>(&text).unwrap(),
+                episode,
+                "{text}"
+            );
+        }
+    }
+
+    #[test]
     fn unknown_keys_are_named() {
         let err = Profile::parse(
             "delay = { kind = \"constant\", value_s = 0.2 }\nlos = 1",

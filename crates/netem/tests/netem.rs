@@ -400,3 +400,211 @@ mod ordering {
         );
     }
 }
+
+// The real-time relay between two real Zenoh sessions on loopback (multicast scouting off, explicit TCP
+// endpoint on a free port): relayed delays and loss match the profile, bytes are unchanged.
+#[cfg(feature = "relay")]
+mod relay {
+    use std::collections::HashMap;
+    use std::sync::mpsc;
+    use std::time::{Duration, Instant};
+
+    use asyncshield_netem::Profile;
+    use asyncshield_netem::relay::{RelayConfig, run};
+    use rand::{RngExt, SeedableRng};
+    use zenoh::bytes::Encoding;
+
+    const MEASURED: u32 = 500;
+    const PERIOD: Duration = Duration::from_millis(4);
+    const MIN_DELAY_MS: f64 = 20.0;
+    const MAX_DELAY_MS: f64 = 60.0;
+    const LOSS: f64 = 0.2;
+
+    fn loopback_config(endpoint_key: &str, endpoint: &str) -> zenoh::Config {
+        let mut config = zenoh::Config::default();
+        config.insert_json5("mode", "\"peer\"").unwrap();
+        config
+            .insert_json5("scouting/multicast/enabled", "false")
+            .unwrap();
+        config
+            .insert_json5(endpoint_key, &format!("[\"{endpoint}\"]"))
+            .unwrap();
+        config
+    }
+
+    fn free_port() -> u16 {
+        std::net::TcpListener::bind("127.0.0.1:0")
+            .unwrap()
+            .local_addr()
+            .unwrap()
+            .port()
+    }
+
+    /// Payload: a phase byte (0 warm-up, 1 measured), the sequence number, then random bytes.
+    fn payload(phase: u8, seq: u32, rng: &mut impl RngExt) -> Vec<u8> {
+        let mut bytes = vec![phase];
+        bytes.extend_from_slice(&seq.to_le_bytes());
+        bytes.extend((0..64 + seq % 200).map(|_| rng.random::<u8>()));
+        bytes
+    }
+
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn relayed_samples_follow_the_profile_and_keep_their_bytes() {
+        tokio::time::timeout(Duration::from_secs(30), relay_round_trip())
+            .await
+            .expect("relay test timed out");
+    }
+
+    async fn relay_round_trip() {
+        let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+        let profile = Profile::parse(
+            &format!(
+                "delay = {{ kind = \"uniform\", min_s = {}, max_s = {} }}\n\
+                 loss = {{ kind = \"bernoulli\", probability = {LOSS} }}",
+                MIN_DELAY_MS / 1e3,
+                MAX_DELAY_MS / 1e3
+            ),
+            "relay-test",
+        )
+        .unwrap();
+        let mut config = RelayConfig::new(
+            "test/cloud/intent",
+            "test/robot/intent",
+            profile,
+            loopback_config("listen/endpoints", &endpoint),
+        );
+        config.seed = 42;
+        config.stats_interval = Duration::from_millis(500);
+        let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
+        let relay = tokio::spawn(run(config, async move {
+            let _ = stopped.await;
+        }));
+
+        let session = zenoh::open(loopback_config("connect/endpoints", &endpoint))
+            .await
+            .unwrap();
+        let (tx, rx) = mpsc::channel::<(Instant, Vec<u8>, Option<Vec<u8>>, Encoding)>();
+        let _subscriber = session
+            .declare_subscriber("test/robot/intent")
+            .callback(move |sample| {
+                let attachment = sample.attachment().map(|a| a.to_bytes().into_owned());
+                let _ = tx.send((
+                    Instant::now(),
+                    sample.payload().to_bytes().into_owned(),
+                    attachment,
+                    sample.encoding().clone(),
+                ));
+            })
+            .await
+            .unwrap();
+        let publisher = session
+            .declare_publisher("test/cloud/intent")
+            .await
+            .unwrap();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+
+        // Warm up until the relay's subscriber and our subscriber are both routed (bounded: 10 s).
+        let mut warm_ups = 0u32;
+        let warm_deadline = Instant::now() + Duration::from_secs(10);
+        'warm: loop {
+            assert!(
+                Instant::now() < warm_deadline,
+                "no sample came through the relay"
+            );
+            publisher.put(payload(0, warm_ups, &mut rng)).await.unwrap();
+            warm_ups += 1;
+            tokio::time::sleep(Duration::from_millis(20)).await;
+            while let Ok((_, bytes, _, _)) = rx.try_recv() {
+                if bytes[0] == 0 {
+                    break 'warm;
+                }
+            }
+        }
+        tokio::time::sleep(Duration::from_millis(100)).await;
+        while rx.try_recv().is_ok() {}
+
+        let mut sent = HashMap::new();
+        let start = Instant::now();
+        for seq in 0..MEASURED {
+            tokio::time::sleep_until((start + PERIOD * seq).into()).await;
+            let bytes = payload(1, seq, &mut rng);
+            let attachment = seq.to_be_bytes().repeat(3);
+            let sent_at = Instant::now();
+            publisher
+                .put(bytes.clone())
+                .encoding(Encoding::APPLICATION_OCTET_STREAM)
+                .attachment(attachment.clone())
+                .await
+                .unwrap();
+            sent.insert(seq, (sent_at, bytes, attachment));
+        }
+        tokio::time::sleep(Duration::from_millis(MAX_DELAY_MS as u64 + 300)).await;
+        stop.send(()).unwrap();
+        let stats = relay.await.unwrap().unwrap();
+
+        let mut delays_ms = Vec::new();
+        let mut seen = std::collections::HashSet::new();
+        while let Ok((at, bytes, attachment, encoding)) = rx.try_recv() {
+            if bytes[0] != 1 {
+                continue;
+            }
+            let seq = u32::from_le_bytes(bytes[1..5].try_into().unwrap());
+            assert!(seen.insert(seq), "sample {seq} relayed twice");
+            let (sent_at, sent_bytes, sent_attachment) = &sent[&seq];
+            assert_eq!(&bytes, sent_bytes, "payload of {seq} changed");
+            assert_eq!(
+                attachment.as_ref(),
+                Some(sent_attachment),
+                "attachment of {seq} changed"
+            );
+            assert_eq!(encoding, Encoding::APPLICATION_OCTET_STREAM);
+            delays_ms.push(at.duration_since(*sent_at).as_secs_f64() * 1e3);
+        }
+
+        // The relay saw every sample (reliable loopback TCP) and accounted for each one.
+        assert_eq!(stats.sent, u64::from(warm_ups + MEASURED), "{stats:?}");
+        assert_eq!(
+            stats.sent,
+            stats.delivered + stats.dropped_by_loss,
+            "{stats:?}"
+        );
+        let relayed_warm_ups = stats.delivered - delays_ms.len() as u64;
+        assert!(
+            relayed_warm_ups <= u64::from(warm_ups),
+            "every measured sample we got was counted: {stats:?}"
+        );
+
+        // Loss: within 4σ of the profile.
+        let n = f64::from(MEASURED);
+        let loss = 1.0 - delays_ms.len() as f64 / n;
+        assert!(
+            (loss - LOSS).abs() < 4.0 * (LOSS * (1.0 - LOSS) / n).sqrt(),
+            "relayed loss {loss}"
+        );
+
+        // Delay: never early; quantiles of U(20, 60) ms plus a small scheduling overhead.
+        delays_ms.sort_by(f64::total_cmp);
+        assert!(
+            delays_ms[0] >= MIN_DELAY_MS - 0.5,
+            "a sample arrived early: {} ms",
+            delays_ms[0]
+        );
+        for p in [0.1, 0.5, 0.9] {
+            let got = delays_ms[((delays_ms.len() - 1) as f64 * p).round() as usize];
+            let expected = MIN_DELAY_MS + p * (MAX_DELAY_MS - MIN_DELAY_MS);
+            assert!(
+                got > expected - 3.0 && got < expected + 10.0,
+                "p{p}: {got:.2} ms vs {expected} ms"
+            );
+        }
+        eprintln!(
+            "relay: {} of {MEASURED} relayed, p10/p50/p90 = {:.2}/{:.2}/{:.2} ms, max {:.2} ms",
+            delays_ms.len(),
+            delays_ms[delays_ms.len() / 10],
+            delays_ms[delays_ms.len() / 2],
+            delays_ms[delays_ms.len() * 9 / 10],
+            delays_ms[delays_ms.len() - 1]
+        );
+        session.close().await.unwrap();
+    }
+}
