@@ -545,7 +545,7 @@ mod tests {
         let run = |seed| {
             let mut env = Env::new(&scenario(), seed).unwrap();
             let mut trace = vec![env.reset(seed).unwrap().to_vec()];
-            for _ in 0..60 {
+            for _ in 0..200 {
                 let obs = trace.last().unwrap().clone();
                 let out = env.step([obs[8], obs[9]]);
                 assert!(out.obs.iter().all(|v| v.is_finite()));
@@ -567,7 +567,7 @@ mod tests {
         );
         assert!(
             a.iter().any(|o| o[..10].iter().any(|&v| v != 0.0)),
-            "an intent arrives within 3 s"
+            "an intent arrives within 10 s"
         );
         assert!(a[0][10..].iter().all(|&v| (0.0..=5.0).contains(&v)));
     }

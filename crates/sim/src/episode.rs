@@ -449,9 +449,8 @@ impl Episode {
         } else {
             None
         };
-        if self.outcome.is_none() {
-            self.begin_tick();
-        }
+        // Also after the last step: the final observation (scan, odometry) must show where the robot ended.
+        self.begin_tick();
         StepReport {
             command,
             outcome: self.outcome,

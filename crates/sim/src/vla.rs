@@ -184,6 +184,9 @@ pub struct Plan {
 const STRAIGHT: u32 = 100;
 const DIAGONAL: u32 = 141;
 const UNREACHABLE: u32 = u32::MAX;
+/// Clearance an escape cell's centre keeps beyond the robot radius, m: enough that the straight step between
+/// two adjacent escape cells cannot touch a corner.
+const ESCAPE_CLEARANCE_M: f64 = 0.04;
 const NEIGHBOURS: [(i32, i32, u32); 8] = [
     (1, 0, STRAIGHT),
     (-1, 0, STRAIGHT),
@@ -383,7 +386,7 @@ impl VlaEmulator {
             }
         }
         self.shortcut(world);
-        self.resample();
+        self.resample(world);
         match (self.smooth.is_empty(), complete) {
             (true, _) => PlanStatus::Empty,
             (false, true) => PlanStatus::Complete,
@@ -540,13 +543,18 @@ impl VlaEmulator {
     }
 
     /// Resamples `self.raw` at `spacing_m` from its start up to `horizon_m` into `self.smooth`; a shorter
-    /// path ends with its last point.
-    fn resample(&mut self) {
-        self.smooth.clear();
+    /// path ends with its last point. Where a chord between two samples would cut a corner of the raw path
+    /// through inflated space, the raw corners in between are kept, so the emitted polyline stays as free
+    /// as the raw one (spacing then drops below `spacing_m` there).
+    fn resample(&mut self, world: &World) {
+        let raw = std::mem::take(&mut self.raw);
+        let mut samples = Vec::new();
         let (spacing, horizon) = (self.config.spacing_m, self.config.horizon_m);
         let mut next_s = spacing;
         let mut travelled = 0.0;
-        for pair in self.raw.windows(2) {
+        let mut vertex_s = Vec::with_capacity(raw.len());
+        vertex_s.push(0.0);
+        for pair in raw.windows(2) {
             let (a, b) = (pair[0], pair[1]);
             let length = (b - a).norm();
             while next_s <= travelled + length + 1e-9 && next_s <= horizon + 1e-9 {
@@ -555,25 +563,42 @@ impl VlaEmulator {
                 } else {
                     1.0
                 };
-                self.smooth.push(a + (b - a) * fraction);
+                samples.push((a + (b - a) * fraction, next_s));
                 next_s += spacing;
             }
             travelled += length;
+            vertex_s.push(travelled);
         }
-        if let Some(&end) = self.raw.last()
+        if let Some(&end) = raw.last()
             && travelled < horizon
             && travelled > 1e-6
-            && self
-                .smooth
+            && samples
                 .last()
-                .is_none_or(|last| (last - end).norm() > 1e-6)
+                .is_none_or(|(last, _)| (last - end).norm() > 1e-6)
         {
-            self.smooth.push(end);
+            samples.push((end, travelled));
         }
+        self.smooth.clear();
+        let (mut previous, mut previous_s) =
+            (raw.first().copied().unwrap_or_else(Point::origin), 0.0);
+        for (point, s) in samples {
+            if !self.segment_free(previous, point, world) {
+                let corners = raw
+                    .iter()
+                    .zip(&vertex_s)
+                    .filter(|&(_, &v)| v > previous_s + 1e-9 && v < s - 1e-9);
+                self.smooth.extend(corners.map(|(p, _)| *p));
+            }
+            self.smooth.push(point);
+            (previous, previous_s) = (point, s);
+        }
+        self.raw = raw;
     }
 
     fn segment_free(&mut self, a: Point, b: Point, world: &World) -> bool {
-        let samples = ((b - a).norm() / (0.5 * self.resolution_m)).ceil().max(1.0) as usize;
+        let samples = ((b - a).norm() / (0.25 * self.resolution_m))
+            .ceil()
+            .max(1.0) as usize;
         (0..=samples).all(|k| {
             let p = a + (b - a) * (k as f64 / samples as f64);
             self.cell_of(&p)
@@ -599,14 +624,16 @@ impl VlaEmulator {
         state.dynamic == 2
     }
 
-    /// Within the robot radius of a wall or any obstacle: not even an escape may pass.
+    /// Within the robot radius (plus [`ESCAPE_CLEARANCE_M`]) of a wall or any obstacle: not even an escape may
+    /// pass.
     fn hard_blocked(&self, cell: u32, world: &World) -> bool {
         let centre = self.centre(cell);
-        world.bounds().wall_distance(&centre) <= self.robot_radius_m
+        let reach_m = self.robot_radius_m + ESCAPE_CLEARANCE_M;
+        world.bounds().wall_distance(&centre) <= reach_m
             || world
                 .obstacles()
                 .iter()
-                .any(|o| o.is_within(&centre, self.robot_radius_m))
+                .any(|o| o.is_within(&centre, reach_m))
     }
 
     fn state(&mut self, cell: u32) -> &mut CellState {
@@ -723,6 +750,7 @@ mod tests {
                 }
                 // Waypoints: in the t_a ego frame, 0.25 m apart along the path, within the horizon.
                 let mut previous = Point::origin();
+                let mut length_m = 0.0;
                 for (i, w) in plan.packet.waypoints.iter().enumerate() {
                     let step = (w - previous).norm();
                     assert!(
@@ -730,9 +758,13 @@ mod tests {
                         "seed {seed}: waypoint {i} is {step} m from the previous one"
                     );
                     assert!((robot * w - plan.world_path[i + 1]).norm() < 1e-9);
+                    length_m += step;
                     previous = *w;
                 }
-                assert!(plan.packet.waypoints.len() <= 10);
+                assert!(
+                    length_m <= 2.5 + 1e-9,
+                    "the waypoints reach {length_m} m, beyond the horizon"
+                );
             }
         }
         assert!(
