@@ -204,6 +204,7 @@ def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("--export", type=Path, default=None)
+    ap.add_argument("--fixture", type=Path, default=None, help="tract parity fixture (needs --export)")
     scalar_types = {"int": int, "float": float, "str": str}
     for f in A2c2Config.__dataclass_fields__.values():
         if f.type in scalar_types:
@@ -216,8 +217,29 @@ def main(argv: list[str] | None = None) -> None:
     trainer = A2c2Trainer(cfg, env, args.out)
     trainer.run()
     if args.export is not None:
-        export_head(trainer.bundle(), args.export)
+        bundle = trainer.bundle()
+        export_head(bundle, args.export)
         print(f"wrote {args.export}")
+        if args.fixture is not None:
+            from .export import FIXTURE_TOLERANCE_M, write_fixture
+
+            env.reset(12345)
+            rows = []
+            for _ in range(8):
+                feats, base, _expert = env.a2c2_state()
+                rows.append(feats[0].copy())
+                for _ in range(20):
+                    env.step(np.ascontiguousarray(base, np.float32))
+                    feats, base, _expert = env.a2c2_state()
+            inputs = np.stack(rows)
+            expected = reference_residual(bundle, inputs)
+            import onnxruntime as ort
+
+            sess = ort.InferenceSession(str(args.export), providers=["CPUExecutionProvider"])
+            got = np.concatenate([sess.run([OUTPUT_NAME], {INPUT_NAME: f[None]})[0] for f in inputs])
+            np.testing.assert_allclose(got, expected, atol=FIXTURE_TOLERANCE_M)
+            write_fixture(args.fixture, args.export.name, inputs, expected)
+            print(f"wrote {args.fixture}")
 
 
 if __name__ == "__main__":

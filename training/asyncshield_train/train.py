@@ -224,10 +224,12 @@ class Trainer:
             **stats,
         }
 
-    def run(self, progress: bool = True) -> None:
+    def run(self, progress: bool = True, max_wall_s: float | None = None) -> None:
+        """Trains to `total_steps`, or until `max_wall_s` of training wall time (a budget; the epoch in
+        progress finishes, then the run checkpoints and stops)."""
         cfg = self.cfg
         bar = tqdm(total=cfg.epochs, initial=self.epoch, unit="epoch", disable=not progress, dynamic_ncols=True)
-        while self.epoch < cfg.epochs:
+        while self.epoch < cfg.epochs and (max_wall_s is None or self.wall_s < max_wall_s):
             row = self.train_epoch()
             self.log.write(row)
             bar.set_postfix_str(
@@ -240,6 +242,8 @@ class Trainer:
             if self.epoch % cfg.run.checkpoint_every_epochs == 0 or self.epoch == cfg.epochs:
                 self.save_checkpoint()
                 checkpoint.save(self.run_dir / "policy.pkl", self.policy_bundle())
+        self.save_checkpoint()
+        checkpoint.save(self.run_dir / "policy.pkl", self.policy_bundle())
         bar.close()
         self.log.close()
 
@@ -252,6 +256,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--resume", action="store_true", help="continue from OUT/last.ckpt")
     ap.add_argument("--export", type=Path, default=None, help="write the ONNX model here at the end")
     ap.add_argument("--no-progress", action="store_true")
+    ap.add_argument("--max-wall-s", type=float, default=None, help="stop after this much training wall time")
     args = ap.parse_args(argv)
 
     cfg = load_config(args.config, args.set)
@@ -262,7 +267,7 @@ def main(argv: list[str] | None = None) -> None:
             raise SystemExit(f"--resume: no checkpoint at {ckpt}")
         trainer.load_state_dict(checkpoint.load(ckpt))
     (args.out / "config.resolved.json").write_text(json.dumps(cfg.to_dict(), indent=2))
-    trainer.run(progress=not args.no_progress)
+    trainer.run(progress=not args.no_progress, max_wall_s=args.max_wall_s)
     title = f"PPO-Lagrangian ({'λ learned' if cfg.lagrange.enabled else 'λ = 0'}), seed {cfg.run.seed}"
     plot_learning_curves(args.out / "progress.csv", args.out / "learning_curves.png", title)
     if args.export is not None:

@@ -1,0 +1,355 @@
+//! The batched stepping behind the Python module, in plain Rust (testable with `cargo test`, no Python).
+//!
+//! A [`Batch`] is the simulator's [`VecEnv`] split into shards that step on separate OS threads, writing
+//! into owned buffers that the Python layer hands to numpy without copying element by element.
+
+use std::collections::HashMap;
+use std::ops::Range;
+
+use asyncshield_core::intent::{IntentConfig, LOOKAHEAD_POINTS};
+use asyncshield_core::observation::{LIDAR_BINS, OBS_LEN, OBS_VERSION, ObservationConfig};
+use asyncshield_core::policy::{
+    META_LIDAR_BINS, META_LIDAR_MAX_RANGE_M, META_OBS_VERSION, META_SUBGOAL_MAX_M, META_TRAINED_RADIUS_M,
+    META_WAYPOINT_SPACING_M, META_WAYPOINTS,
+};
+use asyncshield_sim::env::{A2C2_DIM, VecEnv};
+use asyncshield_sim::scenario::Scenario;
+
+/// Observation length.
+pub const OBS_DIM: usize = OBS_LEN;
+/// Action length: the sub-goal `(dx, dy)`.
+pub const ACT_DIM: usize = 2;
+/// Largest sub-goal norm the simulator executes, m.
+pub const SUBGOAL_MAX_M: f64 = asyncshield_sim::env::SUBGOAL_MAX_M;
+/// Length of the A2C2 head's input (the simulator's feature builder).
+pub const A2C2_FEATURE_DIM: usize = A2C2_DIM;
+/// Where the Naive base sub-goal sits inside the A2C2 features.
+const A2C2_BASE_SUBGOAL: Range<usize> = 157..159;
+
+/// Why a batch could not be built.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum BatchError {
+    /// The scenario name or file could not be loaded.
+    #[error("scenario '{name}': {message}")]
+    Scenario {
+        /// What was asked for.
+        name: String,
+        /// The simulator's message.
+        message: String,
+    },
+    /// A size argument is out of range.
+    #[error("{0}")]
+    Invalid(String),
+}
+
+/// Everything one step returns, for all worlds in order (`N` values each, `N·154` for observations).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct StepBuffers {
+    /// Observations after the step (the next episode's first where one ended).
+    pub obs: Vec<f32>,
+    /// Paper Eq. 2.
+    pub reward: Vec<f32>,
+    /// Paper Eq. 5.
+    pub cost: Vec<f32>,
+    /// Success or collision.
+    pub terminated: Vec<bool>,
+    /// Time-out.
+    pub truncated: Vec<bool>,
+    /// Last observation of each world's current or just-ended episode.
+    pub final_obs: Vec<f32>,
+    /// LiDAR clearance `d_min` the cost used, m.
+    pub clearance_m: Vec<f32>,
+    /// An episode ended in this step.
+    pub episode_done: Vec<bool>,
+    /// The ended episode reached its goal.
+    pub success: Vec<bool>,
+    /// The ended episode hit something.
+    pub collision: Vec<bool>,
+    /// Sum of rewards of the ended episode.
+    pub episode_return: Vec<f32>,
+    /// Sum of costs of the ended episode.
+    pub episode_cost: Vec<f32>,
+    /// Control steps of the ended episode.
+    pub episode_length: Vec<u32>,
+}
+
+impl StepBuffers {
+    fn zeroed(n: usize) -> Self {
+        Self {
+            obs: vec![0.0; n * OBS_DIM],
+            reward: vec![0.0; n],
+            cost: vec![0.0; n],
+            terminated: vec![false; n],
+            truncated: vec![false; n],
+            final_obs: vec![0.0; n * OBS_DIM],
+            clearance_m: vec![0.0; n],
+            episode_done: vec![false; n],
+            success: vec![false; n],
+            collision: vec![false; n],
+            episode_return: vec![0.0; n],
+            episode_cost: vec![0.0; n],
+            episode_length: vec![0; n],
+        }
+    }
+
+    fn append(&mut self, other: &Self) {
+        self.obs.extend_from_slice(&other.obs);
+        self.reward.extend_from_slice(&other.reward);
+        self.cost.extend_from_slice(&other.cost);
+        self.terminated.extend_from_slice(&other.terminated);
+        self.truncated.extend_from_slice(&other.truncated);
+        self.final_obs.extend_from_slice(&other.final_obs);
+        self.clearance_m.extend_from_slice(&other.clearance_m);
+        self.episode_done.extend_from_slice(&other.episode_done);
+        self.success.extend_from_slice(&other.success);
+        self.collision.extend_from_slice(&other.collision);
+        self.episode_return.extend_from_slice(&other.episode_return);
+        self.episode_cost.extend_from_slice(&other.episode_cost);
+        self.episode_length.extend_from_slice(&other.episode_length);
+    }
+}
+
+/// Names of the simulator's scenario presets.
+pub fn preset_names() -> Vec<&'static str> {
+    Scenario::preset_names()
+}
+
+/// Metadata of an A2C2 head trained on these features (the key the simulator's `ResidualHead` checks, and a
+/// human-readable layout).
+pub fn a2c2_metadata() -> HashMap<String, String> {
+    [
+        ("asyncshield.a2c2.feature_dim", A2C2_DIM.to_string()),
+        (
+            "asyncshield.a2c2.features",
+            "lidar_bins[144], twist_vx_vy_wz[3], base_lookahead_xy[10], base_subgoal[2], time_in_chunk_sin_cos[2]"
+                .to_owned(),
+        ),
+    ]
+    .into_iter()
+    .map(|(k, v)| (k.to_owned(), v))
+    .collect()
+}
+
+/// The A2C2 side channel of the current tick for all worlds.
+#[derive(Debug, Clone, PartialEq)]
+pub struct A2c2State {
+    /// `N·161` features.
+    pub features: Vec<f32>,
+    /// `N·2` Naive base sub-goals (the features' slots 157..159).
+    pub base_subgoal: Vec<f32>,
+    /// `N·2` sub-goals of the privileged zero-latency expert.
+    pub expert_subgoal: Vec<f32>,
+}
+
+/// One thread's share of the worlds.
+#[derive(Debug)]
+struct Shard {
+    env: VecEnv,
+    worlds: Range<usize>,
+    out: StepBuffers,
+}
+
+impl Shard {
+    fn step(&mut self, actions: &[f32]) {
+        let out = &mut self.out;
+        self.env.step(
+            &actions[self.worlds.start * ACT_DIM..self.worlds.end * ACT_DIM],
+            &mut out.obs,
+            &mut out.reward,
+            &mut out.cost,
+            &mut out.terminated,
+            &mut out.truncated,
+            &mut out.final_obs,
+            &mut out.clearance_m,
+        );
+        for (i, outcome) in self.env.last_outcomes().iter().enumerate() {
+            out.episode_done[i] = outcome.is_some();
+            let (success, collision, ret, cost, steps) = outcome
+                .map_or((false, false, 0.0, 0.0, 0), |o| (o.success, o.collision, o.episode_return, o.episode_cost, o.steps));
+            out.success[i] = success;
+            out.collision[i] = collision;
+            out.episode_return[i] = ret as f32;
+            out.episode_cost[i] = cost as f32;
+            out.episode_length[i] = u32::try_from(steps).unwrap_or(u32::MAX);
+        }
+    }
+}
+
+/// `N` worlds of one scenario, split into `threads` shards stepped in parallel.
+#[derive(Debug)]
+pub struct Batch {
+    shards: Vec<Shard>,
+    num_envs: usize,
+    trained_radius_m: f64,
+    a2c2: bool,
+}
+
+impl Batch {
+    /// `num_envs` worlds of `scenario` (a preset name or a TOML path) on `threads` threads.
+    ///
+    /// # Errors
+    /// [`BatchError`] when the scenario cannot be loaded or a count is zero.
+    pub fn new(scenario: &str, num_envs: usize, threads: usize, a2c2: bool) -> Result<Self, BatchError> {
+        if num_envs == 0 || threads == 0 {
+            return Err(BatchError::Invalid(format!(
+                "num_envs ({num_envs}) and threads ({threads}) must both be positive"
+            )));
+        }
+        let scenario_err = |e: &dyn std::fmt::Display| BatchError::Scenario { name: scenario.to_owned(), message: e.to_string() };
+        let loaded = Scenario::load(scenario).map_err(|e| scenario_err(&e))?;
+        let threads = threads.min(num_envs);
+        let mut shards = Vec::with_capacity(threads);
+        for t in 0..threads {
+            let worlds = (t * num_envs / threads)..((t + 1) * num_envs / threads);
+            let mut env = VecEnv::new_worlds(loaded.clone(), worlds.clone()).map_err(|e| scenario_err(&e))?;
+            if a2c2 {
+                env.enable_a2c2();
+            }
+            shards.push(Shard { env, out: StepBuffers::zeroed(worlds.len()), worlds });
+        }
+        let trained_radius_m = shards[0].env.trained_radius_m();
+        Ok(Self { shards, num_envs, trained_radius_m, a2c2 })
+    }
+
+    /// Number of worlds.
+    pub fn num_envs(&self) -> usize {
+        self.num_envs
+    }
+
+    /// The `asyncshield.*` ONNX metadata (core's keys) of a policy trained on these worlds.
+    pub fn metadata(&self) -> HashMap<String, String> {
+        let observation = ObservationConfig::default();
+        let intent = IntentConfig::default();
+        [
+            (META_OBS_VERSION, OBS_VERSION.to_string()),
+            (META_LIDAR_BINS, LIDAR_BINS.to_string()),
+            (META_LIDAR_MAX_RANGE_M, observation.lidar_max_range_m.to_string()),
+            (META_WAYPOINTS, LOOKAHEAD_POINTS.to_string()),
+            (META_WAYPOINT_SPACING_M, intent.spacing_m.to_string()),
+            (META_SUBGOAL_MAX_M, SUBGOAL_MAX_M.to_string()),
+            (META_TRAINED_RADIUS_M, self.trained_radius_m.to_string()),
+        ]
+        .into_iter()
+        .map(|(k, v)| (k.to_owned(), v))
+        .collect()
+    }
+
+    /// The A2C2 features and expert labels of the worlds' current tick (after `reset` or `step`).
+    ///
+    /// # Errors
+    /// [`BatchError::Invalid`] when the batch was built without `a2c2`.
+    pub fn a2c2_state(&mut self) -> Result<A2c2State, BatchError> {
+        if !self.a2c2 {
+            return Err(BatchError::Invalid("this VecEnv was built without a2c2=True".to_owned()));
+        }
+        let mut features = vec![0.0; self.num_envs * A2C2_DIM];
+        let mut expert_subgoal = vec![0.0; self.num_envs * ACT_DIM];
+        for shard in &mut self.shards {
+            let w = &shard.worlds;
+            shard.env.a2c2(
+                &mut features[w.start * A2C2_DIM..w.end * A2C2_DIM],
+                &mut expert_subgoal[w.start * ACT_DIM..w.end * ACT_DIM],
+            );
+        }
+        let base_subgoal = features.chunks_exact(A2C2_DIM).flat_map(|f| f[A2C2_BASE_SUBGOAL].iter().copied()).collect();
+        Ok(A2c2State { features, base_subgoal, expert_subgoal })
+    }
+
+    /// Resets every world (world `i`'s episode seeds derive from `(seed, i)` whatever the thread count).
+    pub fn reset(&mut self, seed: u64) -> Vec<f32> {
+        let mut obs = vec![0.0; self.num_envs * OBS_DIM];
+        for shard in &mut self.shards {
+            let range = shard.worlds.start * OBS_DIM..shard.worlds.end * OBS_DIM;
+            shard.env.reset(seed, &mut obs[range]);
+        }
+        obs
+    }
+
+    /// Steps every world; `actions` holds `N·2` floats.
+    ///
+    /// # Panics
+    /// When `actions.len() != N·2` (the Python layer checks the shape first).
+    pub fn step(&mut self, actions: &[f32]) -> StepBuffers {
+        assert_eq!(actions.len(), self.num_envs * ACT_DIM, "actions must hold N·2 floats");
+        if let [only] = self.shards.as_mut_slice() {
+            only.step(actions);
+        } else {
+            std::thread::scope(|scope| {
+                for shard in &mut self.shards {
+                    scope.spawn(|| shard.step(actions));
+                }
+            });
+        }
+        let mut all = StepBuffers::default();
+        for shard in &self.shards {
+            all.append(&shard.out);
+        }
+        all
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn rollout(threads: usize, seed: u64, steps: usize) -> Vec<StepBuffers> {
+        let mut batch = Batch::new("paper-train", 4, threads, false).expect("preset loads");
+        batch.reset(seed);
+        (0..steps)
+            .map(|t| {
+                let actions: Vec<f32> = (0..4 * ACT_DIM).map(|i| ((i + t) as f32 * 0.37).sin()).collect();
+                batch.step(&actions)
+            })
+            .collect()
+    }
+
+    #[test]
+    fn thread_count_does_not_change_results() {
+        assert_eq!(rollout(1, 11, 40), rollout(2, 11, 40));
+    }
+
+    #[test]
+    fn outputs_have_one_value_per_world() {
+        let out = rollout(2, 3, 1).remove(0);
+        assert_eq!(out.obs.len(), 4 * OBS_DIM);
+        assert_eq!(out.final_obs.len(), 4 * OBS_DIM);
+        for len in [out.reward.len(), out.cost.len(), out.clearance_m.len(), out.episode_length.len()] {
+            assert_eq!(len, 4);
+        }
+        assert!(out.obs.iter().all(|v| v.is_finite()));
+    }
+
+    #[test]
+    fn metadata_satisfies_the_core_loader() {
+        let batch = Batch::new("paper-train", 1, 1, false).expect("preset loads");
+        let meta = batch.metadata();
+        let parsed = asyncshield_core::policy::ModelMetadata::from_entries(meta.iter().map(|(k, v)| (k.as_str(), v.as_str())))
+            .expect("core accepts the metadata");
+        assert_eq!(parsed.subgoal_max_m, SUBGOAL_MAX_M);
+        assert!(parsed.trained_radius_m > 0.0);
+    }
+
+    #[test]
+    fn bad_arguments_are_errors() {
+        assert!(matches!(Batch::new("no-such-scenario", 1, 1, false), Err(BatchError::Scenario { .. })));
+        assert!(matches!(Batch::new("paper-train", 0, 1, false), Err(BatchError::Invalid(_))));
+        let mut plain = Batch::new("paper-train", 1, 1, false).expect("preset loads");
+        assert!(matches!(plain.a2c2_state(), Err(BatchError::Invalid(_))));
+    }
+
+    #[test]
+    fn a2c2_features_carry_the_base_and_an_expert() {
+        let mut batch = Batch::new("paper-train", 2, 2, true).expect("preset loads");
+        batch.reset(1);
+        let mut moved = false;
+        for _ in 0..40 {
+            let state = batch.a2c2_state().expect("a2c2 enabled");
+            assert_eq!(state.features.len(), 2 * A2C2_FEATURE_DIM);
+            assert_eq!(state.base_subgoal[..2], state.features[157..159]);
+            moved |= state.expert_subgoal.iter().any(|v| *v != 0.0);
+            batch.step(&state.expert_subgoal);
+        }
+        assert!(moved, "the expert never produced a sub-goal");
+    }
+}
