@@ -1,0 +1,177 @@
+//! The `asyncshield` binary: `run`, `check-config`.
+//!
+//! Exit codes: 0 clean (including a stop by SIGTERM/SIGINT), 1 runtime failure, 2 bad configuration or
+//! model.
+
+use anyhow::Context;
+use asyncshield_daemon::config::{Config, ConfigError, Mode};
+use asyncshield_daemon::pipeline::Pipeline;
+use asyncshield_daemon::runtime;
+use clap::{Args, Parser, Subcommand};
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+#[derive(Parser)]
+#[command(
+    name = "asyncshield",
+    version,
+    about = "AsyncShield edge daemon: stale cloud waypoints → safe cmd_vel"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Run the daemon until SIGTERM/SIGINT.
+    Run(Overrides),
+    /// Print the resolved configuration (file + flags) as TOML and check the model; exit 2 if invalid.
+    CheckConfig(Overrides),
+}
+
+/// Flags that override the TOML configuration.
+#[derive(Args)]
+struct Overrides {
+    /// TOML configuration file (defaults apply without it).
+    #[arg(long, short)]
+    config: Option<PathBuf>,
+    /// ONNX policy (`policy.file`).
+    #[arg(long)]
+    policy: Option<PathBuf>,
+    /// Zenoh JSON5 config file (`zenoh.config_file`): TLS, mTLS, authentication, access control.
+    #[arg(long)]
+    zenoh_config: Option<PathBuf>,
+    /// Zenoh endpoint to connect to (repeatable; replaces `zenoh.connect`).
+    #[arg(long)]
+    connect: Vec<String>,
+    /// Zenoh endpoint to listen on (repeatable; replaces `zenoh.listen`).
+    #[arg(long)]
+    listen: Vec<String>,
+    /// Disable multicast scouting (`zenoh.multicast_scouting = false`).
+    #[arg(long)]
+    no_multicast_scouting: bool,
+    /// Key prefix (`zenoh.namespace`).
+    #[arg(long)]
+    namespace: Option<String>,
+    /// Method (`control.mode`).
+    #[arg(long, value_enum)]
+    mode: Option<Mode>,
+    /// Control rate, Hz (`control.rate_hz`).
+    #[arg(long)]
+    rate_hz: Option<f64>,
+}
+
+impl Overrides {
+    fn resolve(self) -> Result<Config, ConfigError> {
+        let mut c = match &self.config {
+            Some(path) => Config::from_file(path)?,
+            None => Config::default(),
+        };
+        if self.policy.is_some() {
+            c.policy.file = self.policy;
+        }
+        if self.zenoh_config.is_some() {
+            c.zenoh.config_file = self.zenoh_config;
+        }
+        if !self.connect.is_empty() {
+            c.zenoh.connect = self.connect;
+        }
+        if !self.listen.is_empty() {
+            c.zenoh.listen = self.listen;
+        }
+        if self.no_multicast_scouting {
+            c.zenoh.multicast_scouting = false;
+        }
+        if let Some(ns) = self.namespace {
+            c.zenoh.namespace = ns;
+        }
+        if let Some(mode) = self.mode {
+            c.control.mode = mode;
+        }
+        if let Some(rate_hz) = self.rate_hz {
+            c.control.rate_hz = rate_hz;
+        }
+        c.validate()?;
+        Ok(c)
+    }
+}
+
+fn init_logging() {
+    use tracing_subscriber::prelude::*;
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    // systemd sets JOURNAL_STREAM when stderr is the journal: log natively there (priorities, fields).
+    let journald = std::env::var_os("JOURNAL_STREAM").and_then(|_| tracing_journald::layer().ok());
+    let registry = tracing_subscriber::registry().with(filter);
+    match journald {
+        Some(layer) => registry.with(layer).init(),
+        None => registry
+            .with(tracing_subscriber::fmt::layer().with_writer(std::io::stderr))
+            .init(),
+    }
+}
+
+/// Completes on SIGTERM or SIGINT.
+async fn termination() {
+    use tokio::signal::unix::{SignalKind, signal};
+    match (
+        signal(SignalKind::terminate()),
+        signal(SignalKind::interrupt()),
+    ) {
+        (Ok(mut term), Ok(mut int)) => {
+            tokio::select! {
+                _ = term.recv() => tracing::info!("SIGTERM"),
+                _ = int.recv() => tracing::info!("SIGINT"),
+            }
+        }
+        _ => {
+            tracing::error!("cannot install signal handlers; stopping");
+        }
+    }
+}
+
+fn bad_config(e: impl std::fmt::Display) -> ExitCode {
+    eprintln!("asyncshield: {e}");
+    ExitCode::from(2)
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    init_logging();
+    match cli.command {
+        Command::CheckConfig(overrides) => {
+            let config = match overrides.resolve() {
+                Ok(c) => c,
+                Err(e) => return bad_config(e),
+            };
+            if let Err(e) = Pipeline::from_config(&config) {
+                return bad_config(e);
+            }
+            print!("{}", config.to_toml());
+            ExitCode::SUCCESS
+        }
+        Command::Run(overrides) => {
+            let config = match overrides.resolve() {
+                Ok(c) => c,
+                Err(e) => return bad_config(e),
+            };
+            let pipeline = match Pipeline::from_config(&config) {
+                Ok(p) => p,
+                Err(e) => return bad_config(e),
+            };
+            let result = tokio::runtime::Builder::new_multi_thread()
+                .enable_all()
+                .build()
+                .context("starting the tokio runtime")
+                .and_then(|rt| rt.block_on(runtime::run(config, pipeline, termination())));
+            match result {
+                Ok(()) => ExitCode::SUCCESS,
+                Err(e) => {
+                    tracing::error!(cause = %format!("{e:#}"), "asyncshield failed");
+                    ExitCode::FAILURE
+                }
+            }
+        }
+    }
+}

@@ -1,0 +1,908 @@
+//! The control pipeline as a pure state machine in injected time: payload bytes in, command bytes out.
+//!
+//! Everything the daemon decides lives here and nothing here reads a clock or touches the network, so the
+//! runtime, `replay` and the tests drive the very same code, the latter two in virtual time. Inputs carry
+//! their *arrival* time on the daemon's monotonic clock (staleness is judged by it, never by message stamps);
+//! their stamps are robot-clock time, used only to look up poses.
+//!
+//! Per tick: watchdogs → re-project the adopted packet with the newest pose → resample → observe → policy →
+//! controller → governor → a command that is finite and within limits, or zero. The governor also runs
+//! while decelerating after the intent timeout (it only ever slows down).
+
+use crate::config::{Config, Mode};
+use crate::msg::{self, Message};
+use crate::status::{InputAges, LoopTiming, Rejections, STATUS_SCHEMA_VERSION, State, Status};
+use asyncshield_core::controller::{Command, Controller};
+use asyncshield_core::governor::govern;
+use asyncshield_core::intent::{IntentConfig, IntentTracker, PacketRejected};
+use asyncshield_core::math::{Point, Pose, pose, yaw_from_quaternion};
+use asyncshield_core::observation::{LidarBins, ObservationConfig, lidar_bins, observation};
+use asyncshield_core::policy::{ModelMetadata, OnnxPolicy, Policy, Subgoal};
+use asyncshield_core::pose_buffer::{
+    InsertError, InsertOutcome, LookupError, PoseBuffer, PoseBufferConfig,
+};
+use asyncshield_core::scan::{LaserScan, ScanError};
+use asyncshield_core::stamp::{Stamp, StampDelta};
+use std::collections::BTreeMap;
+
+/// Nanoseconds on the daemon's monotonic clock (time since the runtime started; virtual in replay/tests).
+pub type MonoNs = i64;
+
+/// Which subscription a payload came from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum InputKind {
+    /// `nav_msgs/Odometry` on `keys.odom`.
+    Odometry,
+    /// `sensor_msgs/LaserScan` on `keys.scan`.
+    Scan,
+    /// `nav_msgs/Path` on `keys.intent`.
+    Intent,
+}
+
+impl InputKind {
+    /// The input's name in status counters and recordings.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Odometry => "odom",
+            Self::Scan => "scan",
+            Self::Intent => "intent",
+        }
+    }
+}
+
+/// The outputs of one tick, already encoded as ROS 2 CDR.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TickOutput {
+    /// State after this tick.
+    pub state: State,
+    /// The command that was decided.
+    pub command: Command,
+    /// The sub-goal the policy produced this tick (tracking only).
+    pub subgoal: Option<Subgoal>,
+    /// `cmd_vel` payload (`Twist` or `TwistStamped`).
+    pub cmd_vel: Vec<u8>,
+    /// `subgoal` payload (`PointStamped`), when the policy ran this tick.
+    pub subgoal_msg: Option<Vec<u8>>,
+}
+
+/// Why a pipeline could not be built.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum PipelineError {
+    /// No model was given. No trained AsyncShield model is embedded yet (it comes from the training
+    /// pipeline); until then a policy file is required.
+    #[error("no policy: pass --policy FILE or set policy.file (no trained model is embedded yet)")]
+    NoPolicy,
+    /// The model could not be loaded or does not satisfy the observation contract.
+    #[error("policy: {0}")]
+    Load(asyncshield_core::policy::LoadError),
+    /// The model's metadata disagrees with the runtime configuration.
+    #[error("policy does not fit this configuration: {0}")]
+    Policy(#[from] asyncshield_core::policy::LoadError),
+}
+
+#[derive(Debug, Clone, Copy)]
+struct OdomSample {
+    arrival: MonoNs,
+    stamp: Stamp,
+}
+
+#[derive(Debug, Clone)]
+struct ScanSample {
+    arrival: MonoNs,
+    bins: LidarBins,
+    points: Vec<Point>,
+}
+
+/// Warnings of one kind are logged at most once per interval; the counters keep the full tally.
+#[derive(Debug, Default)]
+struct WarnLimiter {
+    interval_ns: i64,
+    last: BTreeMap<(&'static str, &'static str), MonoNs>,
+}
+
+impl WarnLimiter {
+    fn allow(&mut self, kind: (&'static str, &'static str), now: MonoNs) -> bool {
+        match self.last.get(&kind) {
+            Some(&t) if now - t < self.interval_ns => false,
+            _ => {
+                self.last.insert(kind, now);
+                true
+            }
+        }
+    }
+}
+
+/// The daemon's decision logic (see the module docs).
+pub struct Pipeline {
+    config: Config,
+    policy: Box<dyn Policy + Send>,
+    poses: PoseBuffer,
+    tracker: IntentTracker,
+    observation: ObservationConfig,
+    mount: Pose,
+    odom: Option<OdomSample>,
+    scan: Option<ScanSample>,
+    spare_points: Vec<Point>,
+    intent_arrival: Option<MonoNs>,
+    packets_adopted: u64,
+    controller: Controller,
+    state: State,
+    last_tick: Option<MonoNs>,
+    rejected: Rejections,
+    warnings: WarnLimiter,
+}
+
+fn secs_to_ns(secs: f64) -> i64 {
+    StampDelta::from_secs_f64(secs).nanos()
+}
+
+impl Pipeline {
+    /// Loads `policy.file` (validated against the ONNX contract) and builds the pipeline.
+    ///
+    /// # Errors
+    /// [`PipelineError::NoPolicy`], [`PipelineError::Load`] or as [`Pipeline::new`].
+    pub fn from_config(config: &Config) -> Result<Self, PipelineError> {
+        let path = config.policy.file.as_ref().ok_or(PipelineError::NoPolicy)?;
+        let policy = OnnxPolicy::from_path(path).map_err(PipelineError::Load)?;
+        let metadata = *policy.metadata();
+        Self::new(config, Box::new(policy), &metadata)
+    }
+
+    /// Builds the pipeline around a loaded policy whose metadata must match the configuration.
+    ///
+    /// # Errors
+    /// [`PipelineError::Policy`] when the model's LiDAR range or waypoint spacing differs from what the
+    /// pipeline will feed it.
+    pub fn new(
+        config: &Config,
+        policy: Box<dyn Policy + Send>,
+        metadata: &ModelMetadata,
+    ) -> Result<Self, PipelineError> {
+        let observation = ObservationConfig {
+            lidar_max_range_m: metadata.lidar_max_range_m,
+            unobserved_bin: config.policy.unobserved_bin,
+            ..ObservationConfig::default()
+        }
+        .with_inflation_for(config.policy.robot_radius_m, metadata.trained_radius_m);
+        let intent = IntentConfig {
+            spacing_m: metadata.waypoint_spacing_m,
+            max_waypoints: config.input.max_path_points,
+            ..IntentConfig::default()
+        };
+        metadata.check_runtime(&observation, &intent)?;
+        let pb = &config.pose_buffer;
+        let poses = PoseBuffer::new(PoseBufferConfig {
+            window: StampDelta::from_secs_f64(pb.window_s),
+            max_samples: pb.max_samples,
+            backward_jump_reset: (pb.backward_jump_reset_s > 0.0)
+                .then(|| StampDelta::from_secs_f64(pb.backward_jump_reset_s)),
+            forward_tolerance: StampDelta::from_secs_f64(pb.forward_tolerance_s),
+        });
+        Ok(Self {
+            config: config.clone(),
+            policy,
+            poses,
+            tracker: IntentTracker::new(intent),
+            observation,
+            mount: pose(config.laser.x_m, config.laser.y_m, config.laser.yaw_rad),
+            odom: None,
+            scan: None,
+            spare_points: Vec::new(),
+            intent_arrival: None,
+            packets_adopted: 0,
+            controller: Controller::new(config.chassis, config.gains),
+            state: State::Starting,
+            last_tick: None,
+            rejected: Rejections::new(),
+            warnings: WarnLimiter {
+                interval_ns: secs_to_ns(config.control.warn_interval_s),
+                ..Default::default()
+            },
+        })
+    }
+
+    /// The current state.
+    pub fn state(&self) -> State {
+        self.state
+    }
+
+    /// Feeds one payload that arrived at `arrival` (monotonic). Bad input is counted and dropped; the
+    /// previous state is kept.
+    pub fn on_input(&mut self, kind: InputKind, arrival: MonoNs, payload: &[u8]) {
+        let result = match kind {
+            InputKind::Odometry => self.on_odometry(arrival, payload),
+            InputKind::Scan => self.on_scan(arrival, payload),
+            InputKind::Intent => self.on_intent(arrival, payload),
+        };
+        if let Err((reason, detail)) = result {
+            *self
+                .rejected
+                .entry(kind.as_str())
+                .or_default()
+                .entry(reason)
+                .or_default() += 1;
+            if self.warnings.allow((kind.as_str(), reason), arrival) {
+                tracing::warn!(input = kind.as_str(), reason, %detail, "rejected input");
+            }
+        }
+    }
+
+    fn max_len(&self) -> usize {
+        self.config.input.max_payload_bytes
+    }
+
+    fn on_odometry(
+        &mut self,
+        arrival: MonoNs,
+        payload: &[u8],
+    ) -> Result<(), (&'static str, String)> {
+        let odom = msg::Odometry::from_cdr(payload, self.max_len())
+            .map_err(|e| ("decode", e.to_string()))?;
+        let stamp = ros_stamp(&odom.header)?;
+        let p = &odom.pose.pose;
+        let q = &p.orientation;
+        let yaw = yaw_from_quaternion(q.x, q.y, q.z, q.w, &Default::default())
+            .map_err(|e| ("bad_orientation", e.to_string()))?;
+        match self
+            .poses
+            .insert(stamp, pose(p.position.x, p.position.y, yaw))
+        {
+            Ok(InsertOutcome::ClearedAfterBackwardJump { previous_newest }) => {
+                // The odometry frame restarted: the adopted packet's anchor pose belongs to the old one.
+                self.tracker.clear();
+                self.intent_arrival = None;
+                tracing::warn!(%previous_newest, %stamp, "odometry jumped back in time: history and intent cleared");
+            }
+            Ok(_) => {}
+            Err(e @ InsertError::NonFinite { .. }) => return Err(("non_finite", e.to_string())),
+            Err(e @ InsertError::TooOld { .. }) => return Err(("too_old", e.to_string())),
+            Err(e @ InsertError::Duplicate { .. }) => return Err(("duplicate", e.to_string())),
+            Err(e) => return Err(("rejected", e.to_string())),
+        }
+        self.odom = Some(OdomSample { arrival, stamp });
+        Ok(())
+    }
+
+    fn on_scan(&mut self, arrival: MonoNs, payload: &[u8]) -> Result<(), (&'static str, String)> {
+        let scan = msg::LaserScan::from_cdr(payload, self.max_len())
+            .map_err(|e| ("decode", e.to_string()))?;
+        if !scan.intensities.is_empty() && scan.intensities.len() != scan.ranges.len() {
+            return Err((
+                "length_mismatch",
+                format!(
+                    "{} intensities for {} ranges",
+                    scan.intensities.len(),
+                    scan.ranges.len()
+                ),
+            ));
+        }
+        let view = LaserScan {
+            angle_min_rad: scan.angle_min,
+            angle_max_rad: scan.angle_max,
+            angle_increment_rad: scan.angle_increment,
+            range_min_m: scan.range_min,
+            range_max_m: scan.range_max,
+            ranges: &scan.ranges,
+            mount: self.mount,
+        };
+        let mut bins = [0.0; asyncshield_core::observation::LIDAR_BINS];
+        // Built aside so a bad scan leaves the previous one in force.
+        let mut points = std::mem::take(&mut self.spare_points);
+        let result = lidar_bins(&view, &self.observation, &mut bins)
+            .and_then(|()| view.hit_points_in_base(&mut points));
+        if let Err(e) = result {
+            self.spare_points = points;
+            return Err((scan_reason(&e), e.to_string()));
+        }
+        if let Some(previous) = self.scan.replace(ScanSample {
+            arrival,
+            bins,
+            points,
+        }) {
+            self.spare_points = previous.points;
+        }
+        Ok(())
+    }
+
+    fn on_intent(&mut self, arrival: MonoNs, payload: &[u8]) -> Result<(), (&'static str, String)> {
+        let path =
+            msg::Path::from_cdr(payload, self.max_len()).map_err(|e| ("decode", e.to_string()))?;
+        let waypoints: Vec<Point> = path
+            .poses
+            .iter()
+            .map(|p| Point::new(p.pose.position.x, p.pose.position.y))
+            .collect();
+        let anchor = match self.config.control.mode {
+            Mode::Asyncshield => ros_stamp(&path.header)?,
+            // The baseline pretends the packet was made where the robot is now.
+            Mode::Naive => {
+                self.poses
+                    .newest()
+                    .ok_or(("no_odometry", "no odometry yet".to_owned()))?
+                    .0
+            }
+        };
+        self.tracker
+            .offer(anchor, &waypoints, &self.poses)
+            .map_err(|e| (packet_reason(&e), e.to_string()))?;
+        self.intent_arrival = Some(arrival);
+        self.packets_adopted += 1;
+        Ok(())
+    }
+
+    /// Runs one control tick at `now` and returns the encoded outputs. Never fails: any problem becomes a
+    /// state with a zero (or decelerating) command.
+    pub fn tick(&mut self, now: MonoNs) -> TickOutput {
+        let period_s = 1.0 / self.config.control.rate_hz;
+        let dt_s = self.last_tick.map_or(period_s, |t| (now - t) as f64 * 1e-9);
+        self.last_tick = Some(now);
+        let (state, decision) = self.decide(now);
+        let mut subgoal = None;
+        let command = match decision {
+            Decision::Halt => {
+                // Stale inputs: stop now, not within acceleration limits.
+                self.controller.reset();
+                self.controller.chassis().zero_command()
+            }
+            Decision::Stop => {
+                let wanted = self.controller.command(Subgoal::default(), dt_s);
+                let points = self.scan.as_ref().map_or(&[][..], |s| &s.points[..]);
+                let governed = govern(&self.config.governor, &wanted, points).command;
+                self.controller.record_sent(&governed);
+                governed
+            }
+            Decision::Follow(goal) => {
+                subgoal = Some(goal);
+                let wanted = self.controller.command(goal, dt_s);
+                let points = self.scan.as_ref().map_or(&[][..], |s| &s.points[..]);
+                let governed = govern(&self.config.governor, &wanted, points).command;
+                // The next acceleration limit starts from what was really sent.
+                self.controller.record_sent(&governed);
+                governed
+            }
+        };
+        let (state, command) = if command.is_finite() {
+            (state, command)
+        } else {
+            self.controller.reset();
+            (State::Fault, self.controller.chassis().zero_command())
+        };
+        self.set_state(state, now);
+        let stamp = self.robot_now(now).unwrap_or_default();
+        TickOutput {
+            state,
+            command,
+            subgoal,
+            cmd_vel: self.encode_cmd_vel(&command, stamp),
+            subgoal_msg: subgoal.map(|g| self.encode_subgoal(g, stamp)),
+        }
+    }
+
+    /// What this tick should do, from the watchdogs and the adopted packet.
+    fn decide(&mut self, now: MonoNs) -> (State, Decision) {
+        let w = &self.config.watchdog;
+        let (Some(odom), Some(scan)) = (self.odom, self.scan.as_ref()) else {
+            return (State::Starting, Decision::Halt);
+        };
+        if now - odom.arrival > secs_to_ns(w.odom_timeout_s) {
+            return (State::OdometryStale, Decision::Halt);
+        }
+        if now - scan.arrival > secs_to_ns(w.scan_timeout_s) {
+            return (State::ScanStale, Decision::Halt);
+        }
+        let Some(intent_arrival) = self.intent_arrival else {
+            return (State::WaitingForIntent, Decision::Stop);
+        };
+        if now - intent_arrival > secs_to_ns(w.intent_timeout_s) {
+            return (State::IntentExpired, Decision::Stop);
+        }
+        let Some((_, current)) = self.poses.newest() else {
+            return (State::Fault, Decision::Halt);
+        };
+        let Some(lookahead) = self.tracker.lookahead(&current) else {
+            return (State::WaitingForIntent, Decision::Stop);
+        };
+        let obs = observation(&lookahead, &scan.bins);
+        match self.policy.subgoal(&obs) {
+            Ok(goal) => (State::Tracking, Decision::Follow(goal)),
+            Err(e) => {
+                if self.warnings.allow(("tick", "policy"), now) {
+                    tracing::warn!(cause = %e, "policy failed: stopping");
+                }
+                (State::Fault, Decision::Halt)
+            }
+        }
+    }
+
+    fn set_state(&mut self, state: State, now: MonoNs) {
+        if state != self.state {
+            let (from, to) = (self.state.as_str(), state.as_str());
+            if matches!(state, State::Tracking | State::WaitingForIntent) {
+                tracing::info!(from, to, "state change");
+            } else if self.warnings.allow(("state", to), now) {
+                tracing::warn!(from, to, "state change");
+            }
+            self.state = state;
+        }
+    }
+
+    /// The robot clock now, estimated from the newest odometry stamp and the time since it arrived.
+    fn robot_now(&self, now: MonoNs) -> Option<Stamp> {
+        self.odom
+            .map(|o| Stamp(o.stamp.nanos().saturating_add(now - o.arrival)))
+    }
+
+    fn header(&self, stamp: Stamp) -> msg::Header {
+        let (sec, nanosec) = stamp.to_ros().unwrap_or((0, 0));
+        msg::Header {
+            stamp: msg::Time { sec, nanosec },
+            frame_id: self.config.control.base_frame.clone(),
+        }
+    }
+
+    fn encode_cmd_vel(&self, command: &Command, stamp: Stamp) -> Vec<u8> {
+        let t = command.twist();
+        let twist = msg::Twist {
+            linear: msg::Vector3 {
+                x: t.vx_mps,
+                y: t.vy_mps,
+                z: 0.0,
+            },
+            angular: msg::Vector3 {
+                x: 0.0,
+                y: 0.0,
+                z: t.omega_radps,
+            },
+        };
+        if self.config.control.cmd_vel_stamped {
+            msg::TwistStamped {
+                header: self.header(stamp),
+                twist,
+            }
+            .to_cdr()
+        } else {
+            twist.to_cdr()
+        }
+    }
+
+    /// A zero `cmd_vel` payload (what shutdown publishes).
+    pub fn zero_cmd_vel(&self, now: MonoNs) -> Vec<u8> {
+        let zero = self.controller.chassis().zero_command();
+        self.encode_cmd_vel(&zero, self.robot_now(now).unwrap_or_default())
+    }
+
+    fn encode_subgoal(&self, goal: Subgoal, stamp: Stamp) -> Vec<u8> {
+        let point = msg::Point {
+            x: goal.dx_m,
+            y: goal.dy_m,
+            z: 0.0,
+        };
+        msg::PointStamped {
+            header: self.header(stamp),
+            point,
+        }
+        .to_cdr()
+    }
+
+    /// The status message at `now`; the runtime supplies the loop timing it measured.
+    pub fn status(&self, now: MonoNs, loop_timing: LoopTiming) -> Status {
+        let age = |t: Option<MonoNs>| t.map(|t| (now - t) as f64 * 1e-9);
+        let anchor = self.tracker.intent().map(|i| i.anchor_stamp());
+        let t = self.controller.last_sent().twist();
+        Status {
+            schema_version: STATUS_SCHEMA_VERSION,
+            state: self.state,
+            mode: self.config.control.mode,
+            uptime_s: now as f64 * 1e-9,
+            input_age_s: InputAges {
+                odom_s: age(self.odom.map(|o| o.arrival)),
+                scan_s: age(self.scan.as_ref().map(|s| s.arrival)),
+                intent_s: age(self.intent_arrival),
+            },
+            intent_latency_s: anchor
+                .zip(self.robot_now(now))
+                .map(|(a, r)| (r - a).as_secs_f64()),
+            intent_anchor_ns: anchor.map(Stamp::nanos),
+            packets_adopted: self.packets_adopted,
+            rejected: self.rejected.clone(),
+            command: [t.vx_mps, t.vy_mps, t.omega_radps],
+            loop_timing,
+        }
+    }
+}
+
+/// What a tick does with the motion.
+#[derive(Debug, Clone, Copy)]
+enum Decision {
+    /// Zero at once (inputs stale or broken).
+    Halt,
+    /// Decelerate to a stop within the chassis limits.
+    Stop,
+    /// Track this sub-goal.
+    Follow(Subgoal),
+}
+
+fn ros_stamp(header: &msg::Header) -> Result<Stamp, (&'static str, String)> {
+    Stamp::from_ros(header.stamp.sec, header.stamp.nanosec)
+        .map_err(|e| ("bad_stamp", e.to_string()))
+}
+
+fn scan_reason(e: &ScanError) -> &'static str {
+    match e {
+        ScanError::NonFiniteGeometry => "non_finite_geometry",
+        ScanError::BadIncrement { .. } => "bad_increment",
+        ScanError::BadRangeLimits { .. } => "bad_range_limits",
+        ScanError::LengthMismatch { .. } => "length_mismatch",
+        ScanError::TooManyBeams { .. } => "too_many_beams",
+        _ => "invalid_geometry",
+    }
+}
+
+fn packet_reason(e: &PacketRejected) -> &'static str {
+    match e {
+        PacketRejected::Empty => "empty",
+        PacketRejected::NonFinite { .. } => "non_finite",
+        PacketRejected::TooManyWaypoints { .. } => "too_many_points",
+        PacketRejected::OlderAnchor { .. } => "older_anchor",
+        PacketRejected::AnchorLookup(LookupError::Empty) => "no_odometry",
+        PacketRejected::AnchorLookup(LookupError::TooOld { .. }) => "anchor_too_old",
+        PacketRejected::AnchorLookup(LookupError::InFuture { .. }) => "anchor_in_future",
+        _ => "rejected",
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::msg::{Header, Odometry, PoseStamped, Time};
+    use asyncshield_core::math::quaternion_from_yaw;
+
+    pub(crate) const FIXTURE: &str = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/tests/fixtures/lookahead_fixture.onnx"
+    );
+    const MS: i64 = 1_000_000;
+
+    fn header(stamp_ns: i64, frame: &str) -> Header {
+        let (sec, nanosec) = Stamp(stamp_ns).to_ros().unwrap();
+        Header {
+            stamp: Time { sec, nanosec },
+            frame_id: frame.into(),
+        }
+    }
+
+    fn odom(stamp_ns: i64, x: f64, y: f64, yaw: f64) -> Vec<u8> {
+        let mut o = Odometry {
+            header: header(stamp_ns, "odom"),
+            child_frame_id: "base_link".into(),
+            ..Default::default()
+        };
+        o.pose.pose.position = msg::Point { x, y, z: 0.0 };
+        let [qx, qy, qz, qw] = quaternion_from_yaw(yaw);
+        o.pose.pose.orientation = msg::Quaternion {
+            x: qx,
+            y: qy,
+            z: qz,
+            w: qw,
+        };
+        o.to_cdr()
+    }
+
+    fn scan(stamp_ns: i64, range_m: f32) -> Vec<u8> {
+        let n = 360;
+        let inc = std::f32::consts::TAU / n as f32;
+        msg::LaserScan {
+            header: header(stamp_ns, "laser"),
+            angle_min: -std::f32::consts::PI,
+            angle_max: -std::f32::consts::PI + inc * (n - 1) as f32,
+            angle_increment: inc,
+            range_min: 0.05,
+            range_max: 10.0,
+            ranges: vec![range_m; n],
+            ..Default::default()
+        }
+        .to_cdr()
+    }
+
+    fn path(anchor_ns: i64, points: &[(f64, f64)]) -> Vec<u8> {
+        let h = header(anchor_ns, "base_link");
+        let poses = points
+            .iter()
+            .map(|&(x, y)| PoseStamped {
+                header: h.clone(),
+                pose: msg::Pose {
+                    position: msg::Point { x, y, z: 0.0 },
+                    orientation: msg::Quaternion {
+                        w: 1.0,
+                        ..Default::default()
+                    },
+                },
+            })
+            .collect();
+        msg::Path { header: h, poses }.to_cdr()
+    }
+
+    fn straight_path(anchor_ns: i64) -> Vec<u8> {
+        let points: Vec<(f64, f64)> = (1..=12).map(|i| (0.25 * i as f64, 0.0)).collect();
+        path(anchor_ns, &points)
+    }
+
+    fn config() -> Config {
+        let mut c = Config::default();
+        c.policy.file = Some(FIXTURE.into());
+        c
+    }
+
+    /// A pipeline fed 1 s of odometry (robot standing at x = 1 m) and one scan, at 1 kHz virtual time base.
+    fn warm(config: &Config) -> Pipeline {
+        let mut p = Pipeline::from_config(config).unwrap();
+        for i in 0..=50 {
+            let t = i * 20 * MS;
+            p.on_input(InputKind::Odometry, t, &odom(t, 1.0, 0.0, 0.0));
+        }
+        p.on_input(InputKind::Scan, 1000 * MS, &scan(1000 * MS, 4.0));
+        p
+    }
+
+    fn twist(out: &TickOutput) -> msg::Twist {
+        msg::Twist::from_cdr(&out.cmd_vel, 1024).unwrap()
+    }
+
+    #[test]
+    fn no_policy_is_refused_with_a_clear_message() {
+        let err = Pipeline::from_config(&Config::default()).err().unwrap();
+        assert!(err.to_string().contains("--policy"), "{err}");
+    }
+
+    #[test]
+    fn starts_waits_then_tracks_the_reprojected_path() {
+        let config = config();
+        let mut p = Pipeline::from_config(&config).unwrap();
+        assert_eq!(p.tick(0).state, State::Starting);
+        let mut p2 = warm(&config);
+        assert_eq!(p2.tick(1000 * MS).state, State::WaitingForIntent);
+        // Packet anchored at 0.5 s when the robot was at x = 1 m; path straight ahead.
+        p2.on_input(InputKind::Intent, 1000 * MS, &straight_path(500 * MS));
+        let out = p2.tick(1050 * MS);
+        assert_eq!(out.state, State::Tracking);
+        let goal = out.subgoal.unwrap();
+        // The fixture returns the first look-ahead point: 0.2 m ahead on the straight path.
+        assert!(
+            (goal.dx_m - 0.2).abs() < 1e-6 && goal.dy_m.abs() < 1e-6,
+            "{goal:?}"
+        );
+        let t = twist(&out);
+        assert!(
+            t.linear.x > 0.0 && t.linear.x <= 1.0 && t.angular.z.abs() < 1e-9,
+            "{t:?}"
+        );
+        assert!(out.subgoal_msg.is_some());
+    }
+
+    #[test]
+    fn reprojection_uses_the_anchor_pose_and_naive_does_not() {
+        // The robot has turned +90° since the anchor: a path straight ahead at t_a now lies to the right.
+        let run = |mode| {
+            let mut c = config();
+            c.control.mode = mode;
+            let mut p = Pipeline::from_config(&c).unwrap();
+            for i in 0..=50 {
+                let t = i * 20 * MS;
+                let yaw = if t <= 500 * MS {
+                    0.0
+                } else {
+                    std::f64::consts::FRAC_PI_2
+                };
+                p.on_input(InputKind::Odometry, t, &odom(t, 0.0, 0.0, yaw));
+            }
+            p.on_input(InputKind::Scan, 1000 * MS, &scan(1000 * MS, 4.0));
+            p.on_input(InputKind::Intent, 1000 * MS, &straight_path(500 * MS));
+            p.tick(1010 * MS).subgoal.unwrap()
+        };
+        let shield = run(Mode::Asyncshield);
+        assert!(
+            shield.dx_m.abs() < 1e-6 && (shield.dy_m + 0.2).abs() < 1e-6,
+            "{shield:?}"
+        );
+        let naive = run(Mode::Naive);
+        assert!(
+            (naive.dx_m - 0.2).abs() < 1e-6 && naive.dy_m.abs() < 1e-6,
+            "{naive:?}"
+        );
+    }
+
+    #[test]
+    fn stale_odometry_or_scan_zeroes_the_command_within_one_tick() {
+        let config = config();
+        for stale in [InputKind::Odometry, InputKind::Scan] {
+            let mut p = warm(&config);
+            p.on_input(InputKind::Intent, 1000 * MS, &straight_path(500 * MS));
+            let mut now = 1000 * MS;
+            let mut moving = false;
+            // Keep the other input alive; the stale one's last arrival is at 1.0 s.
+            loop {
+                now += 50 * MS;
+                let t = now;
+                if stale == InputKind::Scan {
+                    p.on_input(InputKind::Odometry, t, &odom(t, 1.0, 0.0, 0.0));
+                } else {
+                    p.on_input(InputKind::Scan, t, &scan(t, 4.0));
+                }
+                let out = p.tick(now);
+                let timeout = if stale == InputKind::Odometry {
+                    250 * MS
+                } else {
+                    500 * MS
+                };
+                if now - 1000 * MS <= timeout {
+                    assert_eq!(out.state, State::Tracking, "{stale:?} at {now}");
+                    moving |= twist(&out).linear.x > 0.0;
+                } else {
+                    let expected = if stale == InputKind::Odometry {
+                        State::OdometryStale
+                    } else {
+                        State::ScanStale
+                    };
+                    assert_eq!(out.state, expected);
+                    assert_eq!(
+                        twist(&out),
+                        msg::Twist::default(),
+                        "first stale tick must be zero"
+                    );
+                    break;
+                }
+            }
+            assert!(moving);
+        }
+    }
+
+    #[test]
+    fn intent_timeout_decelerates_to_a_stop() {
+        let config = config();
+        let mut p = warm(&config);
+        p.on_input(InputKind::Intent, 1000 * MS, &straight_path(500 * MS));
+        let mut now = 1000 * MS;
+        let mut speeds = Vec::new();
+        while now < 5000 * MS {
+            now += 50 * MS;
+            p.on_input(InputKind::Odometry, now, &odom(now, 1.0, 0.0, 0.0));
+            p.on_input(InputKind::Scan, now, &scan(now, 4.0));
+            let out = p.tick(now);
+            speeds.push((now, out.state, twist(&out).linear.x));
+        }
+        let expired: Vec<_> = speeds
+            .iter()
+            .filter(|s| s.1 == State::IntentExpired)
+            .collect();
+        assert_eq!(
+            expired[0].0,
+            1000 * MS + 2550 * MS,
+            "expires right after intent_timeout_s"
+        );
+        let before = speeds
+            .iter()
+            .rev()
+            .find(|s| s.1 == State::Tracking)
+            .unwrap()
+            .2;
+        assert!(before > 0.0);
+        // Within the 1 m/s² limit: speed falls by at most 0.05 m/s per 50 ms tick, and reaches zero.
+        let mut prev = before;
+        for s in &expired {
+            assert!(
+                s.2 <= prev && prev - s.2 <= 0.05 + 1e-9,
+                "{s:?} after {prev}"
+            );
+            prev = s.2;
+        }
+        assert_eq!(prev, 0.0);
+    }
+
+    #[test]
+    fn invalid_anchor_is_rejected_and_the_previous_intent_kept() {
+        let config = config();
+        let mut p = warm(&config);
+        // Anchors before the odometry history and in the future cannot be looked up.
+        p.on_input(InputKind::Intent, 1000 * MS, &straight_path(-20_000 * MS));
+        p.on_input(InputKind::Intent, 1000 * MS, &straight_path(9_000 * MS));
+        assert_eq!(p.tick(1000 * MS).state, State::WaitingForIntent);
+        p.on_input(InputKind::Intent, 1000 * MS, &straight_path(500 * MS));
+        // Overtaken on the network: older than the adopted packet's anchor.
+        p.on_input(InputKind::Intent, 1003 * MS, &straight_path(400 * MS));
+        p.on_input(InputKind::Intent, 1004 * MS, &straight_path(9_000 * MS));
+        let status = p.status(1010 * MS, LoopTiming::default());
+        let r = &status.rejected["intent"];
+        assert_eq!(
+            (
+                r["anchor_too_old"],
+                r["anchor_in_future"],
+                r["older_anchor"]
+            ),
+            (1, 2, 1),
+            "{r:?}"
+        );
+        assert_eq!(status.intent_anchor_ns, Some(500 * MS));
+        assert_eq!(status.packets_adopted, 1);
+        assert_eq!(p.tick(1010 * MS).state, State::Tracking);
+    }
+
+    #[test]
+    fn malformed_and_non_finite_inputs_are_counted_and_never_reach_the_command() {
+        let config = config();
+        let mut p = warm(&config);
+        p.on_input(InputKind::Intent, 1000 * MS, &straight_path(500 * MS));
+        let good = p.tick(1010 * MS);
+        let mut nan_scan = msg::LaserScan::from_cdr(&scan(1000 * MS, 4.0), 1 << 20).unwrap();
+        nan_scan.angle_increment = f32::NAN;
+        let mut short_scan = nan_scan.clone();
+        short_scan.angle_increment = std::f32::consts::TAU / 360.0;
+        short_scan.ranges.truncate(100);
+        let mut bad_intensities = msg::LaserScan::from_cdr(&scan(1000 * MS, 4.0), 1 << 20).unwrap();
+        bad_intensities.intensities = vec![1.0; 3];
+        let cases: Vec<(InputKind, Vec<u8>, &str)> = vec![
+            (InputKind::Odometry, vec![0, 1, 0, 0, 1, 2], "decode"),
+            (
+                InputKind::Odometry,
+                odom(1010 * MS, f64::NAN, 0.0, 0.0),
+                "non_finite",
+            ),
+            (
+                InputKind::Odometry,
+                odom(1010 * MS, 0.0, 0.0, f64::NAN),
+                "bad_orientation",
+            ),
+            (InputKind::Scan, vec![1, 2, 3], "decode"),
+            (InputKind::Scan, nan_scan.to_cdr(), "non_finite_geometry"),
+            (InputKind::Scan, short_scan.to_cdr(), "length_mismatch"),
+            (InputKind::Scan, bad_intensities.to_cdr(), "length_mismatch"),
+            (
+                InputKind::Intent,
+                path(500 * MS, &[(f64::NAN, 0.0)]),
+                "non_finite",
+            ),
+            (InputKind::Intent, path(500 * MS, &[]), "empty"),
+            (
+                InputKind::Intent,
+                vec![0, 1, 0, 0, 0xff, 0xff, 0xff, 0xff],
+                "decode",
+            ),
+        ];
+        for (kind, payload, reason) in &cases {
+            p.on_input(*kind, 1005 * MS, payload);
+            let count = p.status(1005 * MS, LoopTiming::default()).rejected[kind.as_str()]
+                .get(reason)
+                .copied();
+            assert!(count.is_some(), "{kind:?} {reason}");
+        }
+        let total: u64 = p
+            .status(1010 * MS, LoopTiming::default())
+            .rejected
+            .values()
+            .flat_map(|m| m.values())
+            .sum();
+        assert_eq!(total, cases.len() as u64);
+        // State intact: the same command as before the garbage.
+        let mut again = warm(&config);
+        again.on_input(InputKind::Intent, 1000 * MS, &straight_path(500 * MS));
+        assert_eq!(again.tick(1010 * MS).cmd_vel, good.cmd_vel);
+        let after = p.tick(1060 * MS);
+        assert_eq!(after.state, State::Tracking);
+        assert!(after.command.is_finite());
+    }
+
+    #[test]
+    fn stamped_cmd_vel_carries_the_robot_clock_estimate() {
+        let mut c = config();
+        c.control.cmd_vel_stamped = true;
+        let mut p = warm(&c);
+        let out = p.tick(1100 * MS);
+        let stamped = msg::TwistStamped::from_cdr(&out.cmd_vel, 1024).unwrap();
+        // Newest odometry stamp 1.0 s arrived at 1.0 s; 100 ms later the robot clock reads 1.1 s.
+        assert_eq!(
+            Stamp::from_ros(stamped.header.stamp.sec, stamped.header.stamp.nanosec).unwrap(),
+            Stamp(1100 * MS)
+        );
+        assert_eq!(stamped.header.frame_id, "base_link");
+    }
+}

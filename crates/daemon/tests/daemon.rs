@@ -1,0 +1,736 @@
+//! asyncshield-daemon over real Zenoh sessions on loopback (multicast scouting off, explicit tcp endpoints
+//! on free ports), plus the spawned binary, the flight recorder and the secured deployment config.
+//! Every wait is bounded; a test that cannot connect fails instead of hanging.
+
+use asyncshield_core::math::quaternion_from_yaw;
+use asyncshield_core::stamp::Stamp;
+use asyncshield_daemon::config::Config;
+use asyncshield_daemon::msg::{self, Message};
+use asyncshield_daemon::pipeline::Pipeline;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+const FIXTURE: &str = concat!(
+    env!("CARGO_MANIFEST_DIR"),
+    "/tests/fixtures/lookahead_fixture.onnx"
+);
+/// The robot clock of the simulated robot starts here (any value works: only differences matter).
+const ROBOT_EPOCH_NS: i64 = 1_700_000_000_000_000_000;
+
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+fn daemon_config(port: u16) -> Config {
+    let mut c = Config::default();
+    c.policy.file = Some(FIXTURE.into());
+    c.zenoh.listen = vec![format!("tcp/127.0.0.1:{port}")];
+    c.zenoh.multicast_scouting = false;
+    c.control.status_period_s = 0.1;
+    c
+}
+
+async fn peer(port: u16) -> zenoh::Session {
+    peer_with(zenoh::Config::default(), port).await
+}
+
+async fn peer_with(mut zc: zenoh::Config, port: u16) -> zenoh::Session {
+    zc.insert_json5("mode", "\"peer\"").unwrap();
+    zc.insert_json5("scouting/multicast/enabled", "false")
+        .unwrap();
+    zc.insert_json5("connect/endpoints", &format!("[\"tcp/127.0.0.1:{port}\"]"))
+        .unwrap();
+    zc.insert_json5("listen/endpoints", "[]").unwrap();
+    zenoh::open(zc).await.unwrap()
+}
+
+fn header(stamp_ns: i64, frame: &str) -> msg::Header {
+    let (sec, nanosec) = Stamp(stamp_ns).to_ros().unwrap();
+    msg::Header {
+        stamp: msg::Time { sec, nanosec },
+        frame_id: frame.into(),
+    }
+}
+
+fn odom(stamp_ns: i64, x: f64) -> Vec<u8> {
+    let mut o = msg::Odometry {
+        header: header(stamp_ns, "odom"),
+        child_frame_id: "base_link".into(),
+        ..Default::default()
+    };
+    o.pose.pose.position.x = x;
+    let [qx, qy, qz, qw] = quaternion_from_yaw(0.0);
+    o.pose.pose.orientation = msg::Quaternion {
+        x: qx,
+        y: qy,
+        z: qz,
+        w: qw,
+    };
+    o.to_cdr()
+}
+
+fn scan(stamp_ns: i64) -> Vec<u8> {
+    let n = 360;
+    let inc = std::f32::consts::TAU / n as f32;
+    msg::LaserScan {
+        header: header(stamp_ns, "laser"),
+        angle_min: -std::f32::consts::PI,
+        angle_max: -std::f32::consts::PI + inc * (n - 1) as f32,
+        angle_increment: inc,
+        scan_time: 0.05,
+        range_min: 0.05,
+        range_max: 10.0,
+        ranges: vec![4.0; n],
+        ..Default::default()
+    }
+    .to_cdr()
+}
+
+fn path(anchor_ns: i64) -> Vec<u8> {
+    let h = header(anchor_ns, "base_link");
+    let poses = (1..=12)
+        .map(|i| msg::PoseStamped {
+            header: h.clone(),
+            pose: msg::Pose {
+                position: msg::Point {
+                    x: 0.25 * f64::from(i),
+                    y: 0.0,
+                    z: 0.0,
+                },
+                orientation: msg::Quaternion {
+                    w: 1.0,
+                    ..Default::default()
+                },
+            },
+        })
+        .collect();
+    msg::Path { header: h, poses }.to_cdr()
+}
+
+/// Payloads with their arrival instants.
+type Received = Vec<(Instant, Vec<u8>)>;
+
+/// Messages received on one key.
+#[derive(Clone, Default)]
+struct Inbox(Arc<Mutex<Received>>);
+
+impl Inbox {
+    async fn subscribe(
+        session: &zenoh::Session,
+        key: &str,
+    ) -> (Self, zenoh::pubsub::Subscriber<()>) {
+        let inbox = Self::default();
+        let sink = inbox.clone();
+        let sub = session
+            .declare_subscriber(key.to_owned())
+            .callback(move |s| {
+                sink.0
+                    .lock()
+                    .unwrap()
+                    .push((Instant::now(), s.payload().to_bytes().into_owned()))
+            })
+            .await
+            .unwrap();
+        (inbox, sub)
+    }
+
+    fn all(&self) -> Received {
+        self.0.lock().unwrap().clone()
+    }
+
+    fn len(&self) -> usize {
+        self.0.lock().unwrap().len()
+    }
+
+    fn last_json(&self) -> Option<serde_json::Value> {
+        self.0
+            .lock()
+            .unwrap()
+            .last()
+            .map(|(_, p)| serde_json::from_slice(p).unwrap())
+    }
+
+    /// Waits (bounded) until `pred` holds for the received messages.
+    async fn wait_for(
+        &self,
+        what: &str,
+        timeout: Duration,
+        pred: impl Fn(&[(Instant, Vec<u8>)]) -> bool,
+    ) {
+        let deadline = Instant::now() + timeout;
+        while !pred(&self.0.lock().unwrap()) {
+            assert!(Instant::now() < deadline, "timed out waiting for {what}");
+            tokio::time::sleep(Duration::from_millis(10)).await;
+        }
+    }
+}
+
+fn twist(payload: &[u8]) -> msg::Twist {
+    let t = msg::Twist::from_cdr(payload, 1024).expect("cmd_vel decodes");
+    for v in [
+        t.linear.x,
+        t.linear.y,
+        t.linear.z,
+        t.angular.x,
+        t.angular.y,
+        t.angular.z,
+    ] {
+        assert!(v.is_finite(), "non-finite command {t:?}");
+    }
+    assert!(
+        t.linear.x.abs() <= 1.0 + 1e-9 && t.angular.z.abs() <= 2.0 + 1e-9,
+        "command beyond limits {t:?}"
+    );
+    t
+}
+
+/// A simulated robot: odometry at 50 Hz and scans at 20 Hz on the robot clock, each switchable.
+struct Robot {
+    odom_on: Arc<std::sync::atomic::AtomicBool>,
+    scan_on: Arc<std::sync::atomic::AtomicBool>,
+    start: Instant,
+    task: tokio::task::JoinHandle<()>,
+}
+
+impl Robot {
+    fn start(session: &zenoh::Session) -> Self {
+        use std::sync::atomic::{AtomicBool, Ordering};
+        let odom_on = Arc::new(AtomicBool::new(true));
+        let scan_on = Arc::new(AtomicBool::new(true));
+        let start = Instant::now();
+        let (o, s, session) = (Arc::clone(&odom_on), Arc::clone(&scan_on), session.clone());
+        let task = tokio::spawn(async move {
+            let odom_pub = session.declare_publisher("odom").await.unwrap();
+            let scan_pub = session.declare_publisher("scan").await.unwrap();
+            let mut interval = tokio::time::interval(Duration::from_millis(20));
+            for i in 0u64.. {
+                interval.tick().await;
+                let stamp = ROBOT_EPOCH_NS + start.elapsed().as_nanos() as i64;
+                if o.load(Ordering::Relaxed) {
+                    odom_pub.put(odom(stamp, 0.0)).await.unwrap();
+                }
+                if i % 5 == 0 && s.load(Ordering::Relaxed) {
+                    scan_pub.put(scan(stamp)).await.unwrap();
+                }
+            }
+        });
+        Self {
+            odom_on,
+            scan_on,
+            start,
+            task,
+        }
+    }
+
+    /// The robot clock now.
+    fn stamp(&self) -> i64 {
+        ROBOT_EPOCH_NS + self.start.elapsed().as_nanos() as i64
+    }
+}
+
+impl Drop for Robot {
+    fn drop(&mut self) {
+        self.task.abort();
+    }
+}
+
+/// An in-process daemon with a oneshot shutdown.
+struct Daemon {
+    stop: Option<tokio::sync::oneshot::Sender<()>>,
+    task: tokio::task::JoinHandle<anyhow::Result<()>>,
+}
+
+impl Daemon {
+    fn start(config: Config) -> Self {
+        let pipeline = Pipeline::from_config(&config).unwrap();
+        let (stop, rx) = tokio::sync::oneshot::channel::<()>();
+        let task = tokio::spawn(asyncshield_daemon::runtime::run(config, pipeline, async {
+            let _ = rx.await;
+        }));
+        Self {
+            stop: Some(stop),
+            task,
+        }
+    }
+
+    async fn stop(mut self) {
+        let _ = self.stop.take().unwrap().send(());
+        tokio::time::timeout(Duration::from_secs(10), self.task)
+            .await
+            .unwrap()
+            .unwrap()
+            .unwrap();
+    }
+}
+
+/// Connects a peer, starts the robot and waits until the daemon reports status.
+async fn connected(
+    port: u16,
+) -> (
+    zenoh::Session,
+    Inbox,
+    Inbox,
+    Vec<zenoh::pubsub::Subscriber<()>>,
+) {
+    let session = peer(port).await;
+    let (cmd_vel, s1) = Inbox::subscribe(&session, "cmd_vel").await;
+    let (status, s2) = Inbox::subscribe(&session, "asyncshield/status").await;
+    status
+        .wait_for("first status", Duration::from_secs(10), |m| !m.is_empty())
+        .await;
+    (session, cmd_vel, status, vec![s1, s2])
+}
+
+fn state(status: &Inbox) -> String {
+    status
+        .last_json()
+        .map(|v| v["state"].as_str().unwrap().to_owned())
+        .unwrap_or_default()
+}
+
+async fn wait_state(status: &Inbox, want: &str) {
+    let deadline = Instant::now() + Duration::from_secs(10);
+    while state(status) != want {
+        assert!(
+            Instant::now() < deadline,
+            "timed out waiting for state {want}, last {:?}",
+            status.last_json()
+        );
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+}
+
+/// Time from `since` to the first zero command received after it; every later command is zero too.
+fn zero_after(cmd_vel: &Inbox, since: Instant) -> Duration {
+    let after: Vec<_> = cmd_vel
+        .all()
+        .into_iter()
+        .filter(|(t, _)| *t > since)
+        .collect();
+    let first = after
+        .iter()
+        .position(|(_, p)| twist(p) == msg::Twist::default())
+        .expect("a zero command");
+    assert!(
+        after[first..]
+            .iter()
+            .all(|(_, p)| twist(p) == msg::Twist::default()),
+        "moved again after stopping"
+    );
+    after[first].0 - since
+}
+
+// Golden inputs from a peer drive the daemon; watchdogs stop it.
+mod loopback {
+    use super::*;
+
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn tracks_a_packet_then_stops_within_one_tick_of_each_watchdog() {
+        let port = free_port();
+        let daemon = Daemon::start(daemon_config(port));
+        let (session, cmd_vel, status, _subs) = connected(port).await;
+        let robot = Robot::start(&session);
+        wait_state(&status, "waiting_for_intent").await;
+        // Let the pose buffer cover the anchor before the first packet.
+        tokio::time::sleep(Duration::from_millis(500)).await;
+        let intent = session
+            .declare_publisher("asyncshield/intent")
+            .await
+            .unwrap();
+        // Anchor 300 ms in the robot's past, as a cloud VLA's echo would be.
+        intent.put(path(robot.stamp() - 300_000_000)).await.unwrap();
+        wait_state(&status, "tracking").await;
+        cmd_vel
+            .wait_for("moving", Duration::from_secs(5), |m| {
+                m.iter().any(|(_, p)| twist(p).linear.x > 0.1)
+            })
+            .await;
+        let s = status.last_json().unwrap();
+        assert_eq!(s["schema_version"], 1);
+        assert_eq!(s["packets_adopted"], 1);
+        let latency = s["intent_latency_s"].as_f64().unwrap();
+        assert!((0.3..1.5).contains(&latency), "latency {latency}");
+
+        // Odometry stops: zero within odom_timeout (0.25 s) + one tick (0.05 s) + scheduling slack.
+        let t0 = Instant::now();
+        robot
+            .odom_on
+            .store(false, std::sync::atomic::Ordering::Relaxed);
+        wait_state(&status, "odometry_stale").await;
+        tokio::time::sleep(Duration::from_millis(200)).await;
+        let dt = zero_after(&cmd_vel, t0);
+        assert!(
+            dt <= Duration::from_millis(250 + 50 + 60),
+            "odometry stale → zero after {dt:?}"
+        );
+
+        // Odometry back, a fresh packet: moving again; then scans stop.
+        robot
+            .odom_on
+            .store(true, std::sync::atomic::Ordering::Relaxed);
+        tokio::time::sleep(Duration::from_millis(100)).await;
+        intent.put(path(robot.stamp() - 300_000_000)).await.unwrap();
+        wait_state(&status, "tracking").await;
+        let t1 = Instant::now();
+        robot
+            .scan_on
+            .store(false, std::sync::atomic::Ordering::Relaxed);
+        wait_state(&status, "scan_stale").await;
+        tokio::time::sleep(Duration::from_millis(200)).await;
+        let dt = zero_after(&cmd_vel, t1);
+        // Scans come every 50 ms, so the last one arrived up to 50 ms before t1.
+        assert!(
+            dt <= Duration::from_millis(500 + 50 + 60),
+            "scan stale → zero after {dt:?}"
+        );
+        drop(robot);
+        daemon.stop().await;
+        session.close().await.unwrap();
+    }
+
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn intent_expiry_decelerates_to_a_stop() {
+        let port = free_port();
+        let mut config = daemon_config(port);
+        config.watchdog.intent_timeout_s = 0.5;
+        let daemon = Daemon::start(config);
+        let (session, cmd_vel, status, _subs) = connected(port).await;
+        let robot = Robot::start(&session);
+        wait_state(&status, "waiting_for_intent").await;
+        // Let the pose buffer cover the anchor before the first packet.
+        tokio::time::sleep(Duration::from_millis(500)).await;
+        session
+            .put("asyncshield/intent", path(robot.stamp() - 200_000_000))
+            .await
+            .unwrap();
+        wait_state(&status, "tracking").await;
+        let t0 = Instant::now();
+        wait_state(&status, "intent_expired").await;
+        tokio::time::sleep(Duration::from_millis(1500)).await;
+        let speeds: Vec<f64> = cmd_vel
+            .all()
+            .into_iter()
+            .filter(|(t, _)| *t > t0)
+            .map(|(_, p)| twist(&p).linear.x)
+            .collect();
+        let peak = speeds.iter().copied().fold(0.0, f64::max);
+        assert!(peak > 0.3, "it moved first ({peak})");
+        assert_eq!(*speeds.last().unwrap(), 0.0, "stopped");
+        // Decelerating, not jumping: some intermediate speeds between the peak and zero.
+        let ramp = speeds
+            .iter()
+            .skip_while(|&&v| v < peak)
+            .filter(|&&v| v > 0.0 && v < peak)
+            .count();
+        assert!(ramp >= 3, "ramp of {ramp} ticks in {speeds:?}");
+        drop(robot);
+        daemon.stop().await;
+        session.close().await.unwrap();
+    }
+
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn malformed_and_nan_inputs_are_counted_and_never_reach_the_command() {
+        let port = free_port();
+        let daemon = Daemon::start(daemon_config(port));
+        let (session, cmd_vel, status, _subs) = connected(port).await;
+        let robot = Robot::start(&session);
+        wait_state(&status, "waiting_for_intent").await;
+        // Let the pose buffer cover the anchor before the first packet.
+        tokio::time::sleep(Duration::from_millis(500)).await;
+        session
+            .put("asyncshield/intent", path(robot.stamp() - 200_000_000))
+            .await
+            .unwrap();
+        wait_state(&status, "tracking").await;
+        let mut nan_odom = msg::Odometry::from_cdr(&odom(robot.stamp(), 0.0), 1 << 20).unwrap();
+        nan_odom.pose.pose.position.y = f64::NAN;
+        let mut nan_scan = msg::LaserScan::from_cdr(&scan(robot.stamp()), 1 << 20).unwrap();
+        nan_scan.range_max = f32::NAN;
+        let mut nan_path = msg::Path::from_cdr(&path(robot.stamp()), 1 << 20).unwrap();
+        nan_path.poses[3].pose.position.x = f64::INFINITY;
+        let garbage = vec![0u8, 1, 0, 0, 0xff, 0xff, 0xff, 0x7f, 1, 2, 3];
+        for (key, payload) in [
+            ("odom", garbage.clone()),
+            ("odom", nan_odom.to_cdr()),
+            ("scan", garbage.clone()),
+            ("scan", nan_scan.to_cdr()),
+            ("asyncshield/intent", garbage.clone()),
+            ("asyncshield/intent", nan_path.to_cdr()),
+            ("asyncshield/intent", vec![]),
+        ] {
+            session.put(key, payload).await.unwrap();
+        }
+        status
+            .wait_for("rejections counted", Duration::from_secs(5), |m| {
+                m.last().is_some_and(|(_, p)| {
+                    let v: serde_json::Value = serde_json::from_slice(p).unwrap();
+                    let r = &v["rejected"];
+                    r["odom"]["decode"] == 1
+                        && r["odom"]["non_finite"] == 1
+                        && r["scan"]["decode"] == 1
+                        && r["scan"]["non_finite_geometry"] == 1
+                        && r["intent"]["decode"] == 2
+                        && r["intent"]["non_finite"] == 1
+                })
+            })
+            .await;
+        assert_eq!(
+            state(&status),
+            "tracking",
+            "bad input left the state intact"
+        );
+        let before = cmd_vel.len();
+        cmd_vel
+            .wait_for("more commands", Duration::from_secs(2), |m| {
+                m.len() > before + 5
+            })
+            .await;
+        // `twist()` asserts every command decodes, is finite and within limits.
+        assert!(
+            cmd_vel
+                .all()
+                .iter()
+                .map(|(_, p)| twist(p))
+                .any(|t| t.linear.x > 0.0)
+        );
+        drop(robot);
+        daemon.stop().await;
+        session.close().await.unwrap();
+    }
+}
+
+// The real binary: SIGTERM publishes zero commands before a clean exit; bad config exits 2.
+mod process {
+    use super::*;
+    use std::process::{Command, Stdio};
+
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn sigterm_publishes_zero_before_exiting_zero() {
+        let port = free_port();
+        let mut child = Command::new(env!("CARGO_BIN_EXE_asyncshield"))
+            .args([
+                "run",
+                "--policy",
+                FIXTURE,
+                "--no-multicast-scouting",
+                "--listen",
+            ])
+            .arg(format!("tcp/127.0.0.1:{port}"))
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap();
+        let (session, cmd_vel, status, _subs) = connected(port).await;
+        let robot = Robot::start(&session);
+        wait_state(&status, "waiting_for_intent").await;
+        // Let the pose buffer cover the anchor before the first packet.
+        tokio::time::sleep(Duration::from_millis(500)).await;
+        session
+            .put("asyncshield/intent", path(robot.stamp() - 200_000_000))
+            .await
+            .unwrap();
+        cmd_vel
+            .wait_for("moving", Duration::from_secs(5), |m| {
+                m.iter().any(|(_, p)| twist(p).linear.x > 0.1)
+            })
+            .await;
+        let term = Instant::now();
+        let killed = Command::new("kill")
+            .args(["-TERM", &child.id().to_string()])
+            .status()
+            .unwrap();
+        assert!(killed.success());
+        let deadline = Instant::now() + Duration::from_secs(10);
+        let exit = loop {
+            if let Some(exit) = child.try_wait().unwrap() {
+                break exit;
+            }
+            assert!(
+                Instant::now() < deadline,
+                "daemon did not exit after SIGTERM"
+            );
+            tokio::time::sleep(Duration::from_millis(10)).await;
+        };
+        let exited = Instant::now();
+        assert_eq!(exit.code(), Some(0), "clean exit on SIGTERM");
+        let (last_at, last) = cmd_vel.all().last().cloned().unwrap();
+        assert_eq!(twist(&last), msg::Twist::default(), "last command is zero");
+        assert!(
+            last_at > term && last_at <= exited,
+            "the zero came between SIGTERM and exit"
+        );
+        drop(robot);
+        session.close().await.unwrap();
+    }
+
+    #[test]
+    fn check_config_prints_the_resolved_config_and_bad_config_exits_2() {
+        let dir = tempfile::tempdir().unwrap();
+        let ok = Command::new(env!("CARGO_BIN_EXE_asyncshield"))
+            .args([
+                "check-config",
+                "--policy",
+                FIXTURE,
+                "--rate-hz",
+                "25",
+                "--config",
+            ])
+            .arg(concat!(
+                env!("CARGO_MANIFEST_DIR"),
+                "/../../deploy/asyncshield.toml"
+            ))
+            .output()
+            .unwrap();
+        assert_eq!(
+            ok.status.code(),
+            Some(0),
+            "{}",
+            String::from_utf8_lossy(&ok.stderr)
+        );
+        let resolved = Config::from_toml(&String::from_utf8(ok.stdout).unwrap()).unwrap();
+        assert_eq!(resolved.control.rate_hz, 25.0, "flag overrides the file");
+        assert_eq!(
+            resolved.policy.file.as_deref(),
+            Some(std::path::Path::new(FIXTURE))
+        );
+
+        let bad = dir.path().join("bad.toml");
+        std::fs::write(&bad, "[watchdog]\nodom_timeout_s = -1\n").unwrap();
+        let out = Command::new(env!("CARGO_BIN_EXE_asyncshield"))
+            .args(["check-config", "--policy", FIXTURE, "--config"])
+            .arg(&bad)
+            .output()
+            .unwrap();
+        assert_eq!(out.status.code(), Some(2));
+        assert!(String::from_utf8_lossy(&out.stderr).contains("watchdog.odom_timeout_s"));
+
+        let no_policy = Command::new(env!("CARGO_BIN_EXE_asyncshield"))
+            .arg("check-config")
+            .output()
+            .unwrap();
+        assert_eq!(no_policy.status.code(), Some(2));
+        assert!(String::from_utf8_lossy(&no_policy.stderr).contains("--policy"));
+    }
+}
+
+// deploy/zenoh-secure.json5: only authenticated, authorised peers reach the daemon.
+mod security {
+    use super::*;
+
+    /// The deployment file with its listen port and dictionary path pointed at this test.
+    fn secure_config(dir: &std::path::Path, port: u16) -> std::path::PathBuf {
+        let deploy = concat!(env!("CARGO_MANIFEST_DIR"), "/../../deploy/");
+        let users = dir.join("users.txt");
+        std::fs::copy(format!("{deploy}zenoh-users.txt.example"), &users).unwrap();
+        let text = std::fs::read_to_string(format!("{deploy}zenoh-secure.json5"))
+            .unwrap()
+            .replace("/etc/asyncshield/zenoh-users.txt", users.to_str().unwrap())
+            .replace("tcp/0.0.0.0:7447", &format!("tcp/127.0.0.1:{port}"));
+        let path = dir.join("zenoh.json5");
+        std::fs::write(&path, text).unwrap();
+        path
+    }
+
+    fn credentials(user: &str, password: &str) -> zenoh::Config {
+        let mut zc = zenoh::Config::default();
+        zc.insert_json5("transport/auth/usrpwd/user", &format!("\"{user}\""))
+            .unwrap();
+        zc.insert_json5("transport/auth/usrpwd/password", &format!("\"{password}\""))
+            .unwrap();
+        zc
+    }
+
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn only_authorised_peers_get_intents_in_and_commands_out() {
+        let dir = tempfile::tempdir().unwrap();
+        let port = free_port();
+        let mut config = daemon_config(port);
+        config.zenoh.config_file = Some(secure_config(dir.path(), port));
+        config.zenoh.listen.clear();
+        let daemon = Daemon::start(config);
+
+        // The robot base (user "base") feeds sensors and may read cmd_vel.
+        let base = peer_with(credentials("base", "change-me-base"), port).await;
+        let (base_cmd, _b) = Inbox::subscribe(&base, "cmd_vel").await;
+        base_cmd
+            .wait_for("cmd_vel at the base", Duration::from_secs(10), |m| {
+                !m.is_empty()
+            })
+            .await;
+        let robot = Robot::start(&base);
+
+        // No credentials: no session with the daemon, so nothing gets through either way.
+        let intruder = peer(port).await;
+        let (intruder_cmd, _i) = Inbox::subscribe(&intruder, "cmd_vel").await;
+        let (intruder_status, _is) = Inbox::subscribe(&intruder, "asyncshield/status").await;
+        // The base ("wrong role") may not publish an intent either.
+        let cloud = peer_with(credentials("cloud", "change-me-cloud"), port).await;
+        let (cloud_status, _c) = Inbox::subscribe(&cloud, "asyncshield/status").await;
+        let (cloud_cmd, _cc) = Inbox::subscribe(&cloud, "cmd_vel").await;
+        cloud_status
+            .wait_for("status at the cloud", Duration::from_secs(10), |m| {
+                !m.is_empty()
+            })
+            .await;
+        wait_state(&cloud_status, "waiting_for_intent").await;
+        tokio::time::sleep(Duration::from_millis(500)).await;
+
+        for _ in 0..5 {
+            intruder
+                .put("asyncshield/intent", path(robot.stamp() - 200_000_000))
+                .await
+                .unwrap();
+            base.put("asyncshield/intent", path(robot.stamp() - 200_000_000))
+                .await
+                .unwrap();
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        }
+        tokio::time::sleep(Duration::from_millis(500)).await;
+        let s = cloud_status.last_json().unwrap();
+        assert_eq!(
+            s["packets_adopted"], 0,
+            "an unauthorised intent got through: {s}"
+        );
+        assert_eq!(s["state"], "waiting_for_intent");
+        assert!(
+            base_cmd
+                .all()
+                .iter()
+                .all(|(_, p)| twist(p) == msg::Twist::default())
+        );
+
+        // The authorised cloud peer's intent is adopted and the base receives motion.
+        cloud
+            .put("asyncshield/intent", path(robot.stamp() - 200_000_000))
+            .await
+            .unwrap();
+        wait_state(&cloud_status, "tracking").await;
+        base_cmd
+            .wait_for("motion at the base", Duration::from_secs(5), |m| {
+                m.iter().any(|(_, p)| twist(p).linear.x > 0.1)
+            })
+            .await;
+        assert_eq!(cloud_status.last_json().unwrap()["packets_adopted"], 1);
+
+        assert_eq!(
+            intruder_cmd.len(),
+            0,
+            "cmd_vel leaked to a peer without credentials"
+        );
+        assert_eq!(
+            intruder_status.len(),
+            0,
+            "status leaked to a peer without credentials"
+        );
+        assert_eq!(cloud_cmd.len(), 0, "cmd_vel leaked to the cloud role");
+        drop(robot);
+        daemon.stop().await;
+        for s in [base, intruder, cloud] {
+            s.close().await.unwrap();
+        }
+    }
+}
