@@ -4,3 +4,5 @@
 //! vocabulary. Start with [`core`] (pose buffer, re-projection, observation, policy, controllers).
 
 pub use asyncshield_core as core;
+pub use asyncshield_netem as netem;
+pub use asyncshield_sim as sim;
