@@ -83,7 +83,11 @@ impl ChassisSpec {
                 }),
             ),
             (Doggo, A) => (
-                FootprintGeometry::Rectangle { front_m: 0.30, rear_m: 0.30, half_width_m: 0.15 },
+                FootprintGeometry::Rectangle {
+                    front_m: 0.30,
+                    rear_m: 0.30,
+                    half_width_m: 0.15,
+                },
                 Chassis::Holonomic(HolonomicLimits {
                     max_speed_mps: 0.8,
                     max_yaw_rate_radps: 1.5,
@@ -92,7 +96,11 @@ impl ChassisSpec {
                 }),
             ),
             (Doggo, B) => (
-                FootprintGeometry::Rectangle { front_m: 0.45, rear_m: 0.45, half_width_m: 0.225 },
+                FootprintGeometry::Rectangle {
+                    front_m: 0.45,
+                    rear_m: 0.45,
+                    half_width_m: 0.225,
+                },
                 Chassis::Holonomic(HolonomicLimits {
                     max_speed_mps: 1.0,
                     max_yaw_rate_radps: 1.2,
@@ -101,7 +109,11 @@ impl ChassisSpec {
                 }),
             ),
             (Racecar, A) => (
-                FootprintGeometry::Rectangle { front_m: 0.47, rear_m: 0.08, half_width_m: 0.15 },
+                FootprintGeometry::Rectangle {
+                    front_m: 0.47,
+                    rear_m: 0.08,
+                    half_width_m: 0.15,
+                },
                 Chassis::Ackermann(AckermannLimits {
                     wheelbase_m: 0.33,
                     min_turning_radius_m: 0.8,
@@ -111,7 +123,11 @@ impl ChassisSpec {
                 }),
             ),
             (Racecar, B) => (
-                FootprintGeometry::Rectangle { front_m: 0.68, rear_m: 0.12, half_width_m: 0.225 },
+                FootprintGeometry::Rectangle {
+                    front_m: 0.68,
+                    rear_m: 0.12,
+                    half_width_m: 0.225,
+                },
                 Chassis::Ackermann(AckermannLimits {
                     wheelbase_m: 0.50,
                     min_turning_radius_m: 1.4,
@@ -121,7 +137,11 @@ impl ChassisSpec {
                 }),
             ),
         };
-        Self { selection, footprint, limits }
+        Self {
+            selection,
+            footprint,
+            limits,
+        }
     }
 
     /// The footprint, ready for collision queries.
@@ -136,10 +156,21 @@ mod tests {
 
     #[test]
     fn every_variant_b_is_larger_than_its_a() {
-        for kind in [ChassisKind::Unicycle, ChassisKind::Doggo, ChassisKind::Racecar] {
-            let radius = |variant| ChassisSpec::of(ChassisSelection { kind, variant }).footprint().circumscribed_radius_m();
+        for kind in [
+            ChassisKind::Unicycle,
+            ChassisKind::Doggo,
+            ChassisKind::Racecar,
+        ] {
+            let radius = |variant| {
+                ChassisSpec::of(ChassisSelection { kind, variant })
+                    .footprint()
+                    .circumscribed_radius_m()
+            };
             assert!(radius(Variant::B) > radius(Variant::A), "{kind:?}");
-            let spec = ChassisSpec::of(ChassisSelection { kind, variant: Variant::A });
+            let spec = ChassisSpec::of(ChassisSelection {
+                kind,
+                variant: Variant::A,
+            });
             let matches = matches!(
                 (kind, spec.limits),
                 (ChassisKind::Unicycle, Chassis::Unicycle(_))
@@ -153,7 +184,13 @@ mod tests {
     #[test]
     fn selection_reads_from_toml_and_refuses_unknown_keys() {
         let s: ChassisSelection = toml::from_str("kind = \"racecar\"\nvariant = \"b\"").unwrap();
-        assert_eq!(s, ChassisSelection { kind: ChassisKind::Racecar, variant: Variant::B });
+        assert_eq!(
+            s,
+            ChassisSelection {
+                kind: ChassisKind::Racecar,
+                variant: Variant::B
+            }
+        );
         assert!(toml::from_str::<ChassisSelection>("kind = \"racecar\"\nwheels = 4").is_err());
     }
 }

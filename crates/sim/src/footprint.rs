@@ -68,8 +68,14 @@ impl Footprint {
                 center_x_m: 0.0,
                 bound_radius_m: radius_m,
             }),
-            FootprintGeometry::Rectangle { front_m, rear_m, half_width_m }
-                if front_m.is_finite() && rear_m.is_finite() && positive(front_m + rear_m) && positive(half_width_m) =>
+            FootprintGeometry::Rectangle {
+                front_m,
+                rear_m,
+                half_width_m,
+            } if front_m.is_finite()
+                && rear_m.is_finite()
+                && positive(front_m + rear_m)
+                && positive(half_width_m) =>
             {
                 let half_length_m = 0.5 * (front_m + rear_m);
                 Ok(Self {
@@ -101,20 +107,31 @@ impl Footprint {
     pub fn circumscribed_radius_m(&self) -> f64 {
         match self.geometry {
             FootprintGeometry::Circle { radius_m } => radius_m,
-            FootprintGeometry::Rectangle { front_m, rear_m, half_width_m } => front_m.max(rear_m).hypot(half_width_m),
+            FootprintGeometry::Rectangle {
+                front_m,
+                rear_m,
+                half_width_m,
+            } => front_m.max(rear_m).hypot(half_width_m),
         }
     }
 
     /// The parry2d shape and its world pose when the base is at `base`.
     pub fn parry(&self, base: &Pose) -> (ParryPose, &SharedShape) {
         let center = base * Point::new(self.center_x_m, 0.0);
-        (ParryPose::new(glam_vec(center), base.rotation.angle() as f32), &self.shape)
+        (
+            ParryPose::new(glam_vec(center), base.rotation.angle() as f32),
+            &self.shape,
+        )
     }
 
     /// A disc containing the footprint when the base is at `base`.
     pub fn bound(&self, base: &Pose) -> Disc {
         let center = base * Point::new(self.center_x_m, 0.0);
-        Disc { x: center.x, y: center.y, r: self.bound_radius_m }
+        Disc {
+            x: center.x,
+            y: center.y,
+            r: self.bound_radius_m,
+        }
     }
 
     /// The footprint's extreme points in the world: the corners of a rectangle, or the centre of a disc
@@ -125,7 +142,11 @@ impl Footprint {
                 let c = Point::from(base.translation.vector);
                 ([c; 4], radius_m)
             }
-            FootprintGeometry::Rectangle { front_m, rear_m, half_width_m } => (
+            FootprintGeometry::Rectangle {
+                front_m,
+                rear_m,
+                half_width_m,
+            } => (
                 [
                     base * Point::new(front_m, half_width_m),
                     base * Point::new(-rear_m, half_width_m),
@@ -150,12 +171,28 @@ mod tests {
 
     #[test]
     fn radii_of_an_offset_rectangle() {
-        let fp = Footprint::new(FootprintGeometry::Rectangle { front_m: 0.4, rear_m: 0.1, half_width_m: 0.15 }).unwrap();
-        assert_relative_eq!(fp.circumscribed_radius_m(), 0.4f64.hypot(0.15), epsilon = 1e-12);
+        let fp = Footprint::new(FootprintGeometry::Rectangle {
+            front_m: 0.4,
+            rear_m: 0.1,
+            half_width_m: 0.15,
+        })
+        .unwrap();
+        assert_relative_eq!(
+            fp.circumscribed_radius_m(),
+            0.4f64.hypot(0.15),
+            epsilon = 1e-12
+        );
         let bound = fp.bound(&Pose::identity());
         assert_relative_eq!(bound.x, 0.15, epsilon = 1e-12);
         assert_relative_eq!(bound.r, 0.25f64.hypot(0.15), epsilon = 1e-12);
         assert!(Footprint::circle(0.0).is_err());
-        assert!(Footprint::new(FootprintGeometry::Rectangle { front_m: 0.1, rear_m: -0.1, half_width_m: 0.1 }).is_err());
+        assert!(
+            Footprint::new(FootprintGeometry::Rectangle {
+                front_m: 0.1,
+                rear_m: -0.1,
+                half_width_m: 0.1
+            })
+            .is_err()
+        );
     }
 }

@@ -15,9 +15,9 @@ use crate::world::{Obstacle, World};
 
 /// A square occupancy grid over the map `[0, size_m]²`; cell `(ix, iy)` has its centre at
 /// `((ix + ½)·res, (iy + ½)·res)`.
-#[derive(Debug, Clone, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct OccupancyGrid {
-    resolution_um: u64,
+    resolution_m: f64,
     width: usize,
     height: usize,
     occupied: Vec<bool>,
@@ -29,10 +29,12 @@ impl OccupancyGrid {
     /// # Panics
     /// When `resolution_m` or `size_m` is not positive and finite.
     pub fn new(size_m: f64, resolution_m: f64) -> Self {
-        assert!(resolution_m.is_finite() && resolution_m > 0.0 && size_m.is_finite() && size_m > 0.0);
+        assert!(
+            resolution_m.is_finite() && resolution_m > 0.0 && size_m.is_finite() && size_m > 0.0
+        );
         let cells = (size_m / resolution_m).ceil() as usize;
         Self {
-            resolution_um: (resolution_m * 1e6).round() as u64,
+            resolution_m,
             width: cells,
             height: cells,
             occupied: vec![false; cells * cells],
@@ -81,15 +83,17 @@ impl OccupancyGrid {
         for part in obstacle.placed() {
             let b = part.bound();
             let reach = b.r + inflation_m;
-            let (Some((x0, y0)), Some((x1, y1))) =
-                (self.clamped_cell(b.x - reach, b.y - reach), self.clamped_cell(b.x + reach, b.y + reach))
-            else {
+            let (Some((x0, y0)), Some((x1, y1))) = (
+                self.clamped_cell(b.x - reach, b.y - reach),
+                self.clamped_cell(b.x + reach, b.y + reach),
+            ) else {
                 continue;
             };
             for iy in y0..=y1 {
                 for ix in x0..=x1 {
                     let index = iy * self.width + ix;
-                    if !self.occupied[index] && part.is_within(&self.centre_of(ix, iy), inflation_m) {
+                    if !self.occupied[index] && part.is_within(&self.centre_of(ix, iy), inflation_m)
+                    {
                         self.occupied[index] = true;
                     }
                 }
@@ -99,7 +103,7 @@ impl OccupancyGrid {
 
     /// Cell size in metres.
     pub fn resolution_m(&self) -> f64 {
-        self.resolution_um as f64 * 1e-6
+        self.resolution_m
     }
 
     /// Number of cells along x.
@@ -197,7 +201,13 @@ impl AStar {
     ///
     /// # Errors
     /// [`PlanError`] when start or goal is outside the map, enclosed, or not connected.
-    pub fn plan(&mut self, grid: &OccupancyGrid, start: &Point, goal: &Point, path: &mut Vec<Point>) -> Result<(), PlanError> {
+    pub fn plan(
+        &mut self,
+        grid: &OccupancyGrid,
+        start: &Point,
+        goal: &Point,
+        path: &mut Vec<Point>,
+    ) -> Result<(), PlanError> {
         path.clear();
         let goal_cell = self.search(grid, start, goal)?;
         path.push(*start);
@@ -209,8 +219,16 @@ impl AStar {
         }
         self.cells.push(cell);
         let width = grid.width();
-        path.extend(self.cells.iter().rev().map(|&c| grid.centre_of(c as usize % width, c as usize / width)));
-        if grid.cell_of(goal).is_some_and(|(ix, iy)| grid.is_free(ix, iy)) {
+        path.extend(
+            self.cells
+                .iter()
+                .rev()
+                .map(|&c| grid.centre_of(c as usize % width, c as usize / width)),
+        );
+        if grid
+            .cell_of(goal)
+            .is_some_and(|(ix, iy)| grid.is_free(ix, iy))
+        {
             *path.last_mut().expect("the path holds at least the start") = *goal;
         }
         Ok(())
@@ -222,7 +240,12 @@ impl AStar {
     }
 
     /// Runs the search and returns the goal cell; parents are left in `self.parent`.
-    fn search(&mut self, grid: &OccupancyGrid, start: &Point, goal: &Point) -> Result<u32, PlanError> {
+    fn search(
+        &mut self,
+        grid: &OccupancyGrid,
+        start: &Point,
+        goal: &Point,
+    ) -> Result<u32, PlanError> {
         let (start_cell, goal_cell) = match (grid.cell_of(start), grid.cell_of(goal)) {
             (Some(s), Some(g)) => (s, g),
             _ => return Err(PlanError::OutsideMap),
@@ -250,7 +273,10 @@ impl AStar {
         self.seen[start_index] = epoch;
         self.cost[start_index] = 0.0;
         self.parent[start_index] = start_index as u32;
-        self.open.push(Reverse((heuristic(start_cell.0, start_cell.1).to_bits(), start_index as u32)));
+        self.open.push(Reverse((
+            heuristic(start_cell.0, start_cell.1).to_bits(),
+            start_index as u32,
+        )));
         while let Some(Reverse((_, index))) = self.open.pop() {
             let index = index as usize;
             if self.closed[index] == epoch {
@@ -261,7 +287,16 @@ impl AStar {
                 return Ok(goal_index);
             }
             let (ix, iy) = (index % width, index / width);
-            for (dx, dy) in [(1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (1, -1), (-1, 1), (-1, -1)] {
+            for (dx, dy) in [
+                (1, 0),
+                (-1, 0),
+                (0, 1),
+                (0, -1),
+                (1, 1),
+                (1, -1),
+                (-1, 1),
+                (-1, -1),
+            ] {
                 let (nx, ny) = (ix.wrapping_add_signed(dx), iy.wrapping_add_signed(dy));
                 if !grid.is_free(nx, ny) {
                     continue;
@@ -274,12 +309,18 @@ impl AStar {
                 if self.closed[next] == epoch {
                     continue;
                 }
-                let cost = self.cost[index] + if diagonal { std::f32::consts::SQRT_2 } else { 1.0 };
+                let cost = self.cost[index]
+                    + if diagonal {
+                        std::f32::consts::SQRT_2
+                    } else {
+                        1.0
+                    };
                 if self.seen[next] != epoch || cost < self.cost[next] {
                     self.seen[next] = epoch;
                     self.cost[next] = cost;
                     self.parent[next] = index as u32;
-                    self.open.push(Reverse(((cost + heuristic(nx, ny)).to_bits(), next as u32)));
+                    self.open
+                        .push(Reverse(((cost + heuristic(nx, ny)).to_bits(), next as u32)));
                 }
             }
         }
@@ -333,19 +374,38 @@ mod tests {
 
     fn world_with(obstacles: Vec<Obstacle>) -> World {
         let obstacles = obstacles.into_iter().map(|o| (o, None)).collect();
-        World::from_parts(WorldConfig::default(), pose(1.0, 5.0, 0.0), Point::new(9.0, 5.0), obstacles, 0)
+        World::from_parts(
+            WorldConfig::default(),
+            pose(1.0, 5.0, 0.0),
+            Point::new(9.0, 5.0),
+            obstacles,
+            0,
+        )
     }
 
     #[test]
     fn a_wall_across_the_map_blocks_and_a_gap_opens_it() {
         // A 0.4 m thick wall from y = 0 to y = 9: only the 1 m gap at the top remains.
-        let wall = Obstacle::new(Arc::new(Shape::rectangle(0.4, 9.0).unwrap()), pose(5.0, 4.5, 0.0));
+        let wall = Obstacle::new(
+            Arc::new(Shape::rectangle(0.4, 9.0).unwrap()),
+            pose(5.0, 4.5, 0.0),
+        );
         let world = world_with(vec![wall]);
         let grid = OccupancyGrid::rasterise(&world, 0.2, 0.1);
         let mut astar = AStar::default();
         let mut path = Vec::new();
-        astar.plan(&grid, &world.start().translation.vector.into(), &world.goal(), &mut path).unwrap();
-        assert!(path.iter().any(|p| p.y > 9.0), "the path goes through the gap");
+        astar
+            .plan(
+                &grid,
+                &world.start().translation.vector.into(),
+                &world.goal(),
+                &mut path,
+            )
+            .unwrap();
+        assert!(
+            path.iter().any(|p| p.y > 9.0),
+            "the path goes through the gap"
+        );
         assert_eq!(path.first(), Some(&Point::new(1.0, 5.0)));
         assert_eq!(path.last(), Some(&Point::new(9.0, 5.0)));
         for pair in path.windows(2) {
@@ -353,7 +413,15 @@ mod tests {
         }
         // Inflating by 0.6 m closes the 1 m gap (0.6 from the wall, 0.6 from the obstacle's top at y = 9).
         let closed = OccupancyGrid::rasterise(&world, 0.6, 0.1);
-        assert_eq!(astar.plan(&closed, &Point::new(1.0, 5.0), &Point::new(9.0, 5.0), &mut path), Err(PlanError::NoPath));
+        assert_eq!(
+            astar.plan(
+                &closed,
+                &Point::new(1.0, 5.0),
+                &Point::new(9.0, 5.0),
+                &mut path
+            ),
+            Err(PlanError::NoPath)
+        );
     }
 
     #[test]
@@ -366,7 +434,11 @@ mod tests {
                 let c = grid.centre_of(ix, iy);
                 let near_disc = ((c.x - 5.0).hypot(c.y - 5.0) - 1.0) <= 0.25;
                 let near_wall = c.x.min(c.y).min(10.0 - c.x).min(10.0 - c.y) <= 0.25;
-                assert_eq!(grid.is_free(ix, iy), !(near_disc || near_wall), "cell ({ix}, {iy})");
+                assert_eq!(
+                    grid.is_free(ix, iy),
+                    !(near_disc || near_wall),
+                    "cell ({ix}, {iy})"
+                );
             }
         }
         assert!(!grid.is_free(grid.width(), 0), "outside counts as occupied");
@@ -381,9 +453,32 @@ mod tests {
         let mut astar = AStar::default();
         let mut path = Vec::new();
         // 1.2 m from the centre: inside the inflation band, but free space is two cells away.
-        astar.plan(&grid, &Point::new(3.2, 5.0), &Point::new(8.0, 5.0), &mut path).unwrap();
+        astar
+            .plan(
+                &grid,
+                &Point::new(3.2, 5.0),
+                &Point::new(8.0, 5.0),
+                &mut path,
+            )
+            .unwrap();
         assert!(path.len() > 2);
-        assert_eq!(astar.plan(&grid, &Point::new(2.0, 5.0), &Point::new(8.0, 5.0), &mut path), Err(PlanError::Enclosed));
-        assert_eq!(astar.plan(&grid, &Point::new(-1.0, 5.0), &Point::new(8.0, 5.0), &mut path), Err(PlanError::OutsideMap));
+        assert_eq!(
+            astar.plan(
+                &grid,
+                &Point::new(2.0, 5.0),
+                &Point::new(8.0, 5.0),
+                &mut path
+            ),
+            Err(PlanError::Enclosed)
+        );
+        assert_eq!(
+            astar.plan(
+                &grid,
+                &Point::new(-1.0, 5.0),
+                &Point::new(8.0, 5.0),
+                &mut path
+            ),
+            Err(PlanError::OutsideMap)
+        );
     }
 }

@@ -101,7 +101,9 @@ impl Lidar {
     /// # Errors
     /// [`LidarError::InvalidConfig`] naming the offending key.
     pub fn new(config: LidarConfig, seed: u64) -> Result<Self, LidarError> {
-        let bad = |key: &'static str, reason: &'static str| Err(LidarError::InvalidConfig { key, reason });
+        let bad = |key: &'static str, reason: &'static str| {
+            Err(LidarError::InvalidConfig { key, reason })
+        };
         if config.beams == 0 || config.beams > asyncshield_core::scan::MAX_BEAMS {
             return bad("beams", "must be between 1 and 65536");
         }
@@ -120,7 +122,10 @@ impl Lidar {
         if !(0.0..=1.0).contains(&config.dropout_probability) {
             return bad("dropout_probability", "must be in [0, 1]");
         }
-        if ![config.mount_x_m, config.mount_y_m, config.mount_yaw_rad].iter().all(|v| v.is_finite()) {
+        if ![config.mount_x_m, config.mount_y_m, config.mount_yaw_rad]
+            .iter()
+            .all(|v| v.is_finite())
+        {
             return bad("mount_x_m", "mount pose must be finite");
         }
         let increment_rad = config.fov_rad / config.beams as f64;
@@ -132,7 +137,11 @@ impl Lidar {
             })
             .collect();
         Ok(Self {
-            mount: asyncshield_core::math::pose(config.mount_x_m, config.mount_y_m, config.mount_yaw_rad),
+            mount: asyncshield_core::math::pose(
+                config.mount_x_m,
+                config.mount_y_m,
+                config.mount_yaw_rad,
+            ),
             angle_min_rad,
             increment_rad,
             directions,
@@ -158,11 +167,19 @@ impl Lidar {
         self.mount
     }
 
+    /// Angle of beam `k` in the laser frame, radians.
+    pub fn beam_angle_rad(&self, k: usize) -> f64 {
+        let a = self.angle_min_rad + k as f64 * self.increment_rad;
+        if a > PI { a - TAU } else { a }
+    }
+
     /// The scan `ranges` as the core's ROS LaserScan view (angles in the laser frame, plus the mount).
     pub fn laser_scan<'a>(&self, ranges: &'a [f32]) -> LaserScan<'a> {
         LaserScan {
             angle_min_rad: self.angle_min_rad as f32,
-            angle_max_rad: (self.angle_min_rad + (self.config.beams - 1) as f64 * self.increment_rad) as f32,
+            angle_max_rad: (self.angle_min_rad
+                + (self.config.beams - 1) as f64 * self.increment_rad)
+                as f32,
             angle_increment_rad: self.increment_rad as f32,
             range_min_m: self.config.range_min_m as f32,
             range_max_m: self.config.range_max_m as f32,
@@ -207,7 +224,12 @@ impl Lidar {
         let yaw = laser.rotation.angle();
         let (c, s) = (yaw.cos(), yaw.sin());
         let bounds = world.bounds();
-        for ((world_dir, range), &(dx, dy)) in self.world_directions.iter_mut().zip(&mut self.scratch).zip(&self.directions) {
+        for ((world_dir, range), &(dx, dy)) in self
+            .world_directions
+            .iter_mut()
+            .zip(&mut self.scratch)
+            .zip(&self.directions)
+        {
             let dir = (c * dx - s * dy, s * dx + c * dy);
             *world_dir = dir;
             *range = bounds.ray_exit(ox, oy, dir.0, dir.1);
@@ -222,7 +244,11 @@ impl Lidar {
             let single = parts.len() == 1;
             for part in parts {
                 // A single part's sector is the obstacle's; compound parts get their own, tighter one.
-                let part_sector = if single { Some(sector.clone()) } else { self.sector(&part.bound(), ox, oy, yaw, range_max) };
+                let part_sector = if single {
+                    Some(sector.clone())
+                } else {
+                    self.sector(&part.bound(), ox, oy, yaw, range_max)
+                };
                 let Some(ranges) = part_sector else {
                     continue;
                 };
@@ -239,7 +265,14 @@ impl Lidar {
     /// The beams that can hit `disc` (at most two index ranges, the second for a sector that wraps past
     /// the last beam), or `None` when the disc is out of range.
     #[inline]
-    fn sector(&self, disc: &Disc, ox: f64, oy: f64, yaw: f64, range_max: f64) -> Option<[Range<usize>; 2]> {
+    fn sector(
+        &self,
+        disc: &Disc,
+        ox: f64,
+        oy: f64,
+        yaw: f64,
+        range_max: f64,
+    ) -> Option<[Range<usize>; 2]> {
         let (px, py) = (disc.x - ox, disc.y - oy);
         let d = px.hypot(py);
         if d - disc.r > range_max {
@@ -253,23 +286,332 @@ impl Lidar {
         // Sector start measured from beam 0, wrapped into [0, 2π).
         let start = (py.atan2(px) - yaw - half - self.angle_min_rad).rem_euclid(TAU);
         let end = start + 2.0 * half;
-        Some([self.beam_range(start, end), self.beam_range(start - TAU, end - TAU)])
+        Some([
+            self.beam_range(start, end),
+            self.beam_range(start - TAU, end - TAU),
+        ])
     }
 
     /// Indices of the beams whose angle from beam 0 lies in `[lo, hi]`.
     #[inline]
     fn beam_range(&self, lo: f64, hi: f64) -> Range<usize> {
         let first = (lo / self.increment_rad).ceil().max(0.0);
-        let last = (hi / self.increment_rad).floor().min(self.config.beams as f64 - 1.0);
-        if last < first { 0..0 } else { first as usize..last as usize + 1 }
+        let last = (hi / self.increment_rad)
+            .floor()
+            .min(self.config.beams as f64 - 1.0);
+        if last < first {
+            0..0
+        } else {
+            first as usize..last as usize + 1
+        }
     }
 }
 
-/// The beam angles in the laser frame, for tests and plots.
-impl Lidar {
-    /// Angle of beam `k` in the laser frame, radians.
-    pub fn beam_angle_rad(&self, k: usize) -> f64 {
-        let a = self.angle_min_rad + k as f64 * self.increment_rad;
-        if a > PI { a - TAU } else { a }
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::world::{Obstacle, Shape, WorldConfig};
+    use approx::assert_relative_eq;
+    use asyncshield_core::math::{Point, pose};
+    use parry2d::math::{Pose as ParryPose, Vector as ParryVector};
+    use parry2d::query::{Ray, RayCast};
+    use parry2d::shape::Cuboid;
+    use std::sync::Arc;
+
+    fn exact() -> LidarConfig {
+        LidarConfig {
+            noise_std_m: 0.0,
+            range_max_m: 100.0,
+            ..LidarConfig::default()
+        }
+    }
+
+    /// Ray–circle distance by the textbook quadratic (independent of the implementation under test).
+    fn ray_circle(o: (f64, f64), d: (f64, f64), c: (f64, f64), r: f64) -> Option<f64> {
+        let (fx, fy) = (o.0 - c.0, o.1 - c.1);
+        let b = fx * d.0 + fy * d.1;
+        let disc = b * b - (fx * fx + fy * fy - r * r);
+        if disc < 0.0 {
+            return None;
+        }
+        let t = -b - disc.sqrt();
+        (t >= 0.0).then_some(t)
+    }
+
+    /// Ray–axis-aligned-box distance by the slab method.
+    fn ray_box(o: (f64, f64), d: (f64, f64), min: (f64, f64), max: (f64, f64)) -> Option<f64> {
+        let (mut t0, mut t1) = (0.0f64, f64::INFINITY);
+        for (o, d, lo, hi) in [(o.0, d.0, min.0, max.0), (o.1, d.1, min.1, max.1)] {
+            if d.abs() < 1e-15 {
+                if o < lo || o > hi {
+                    return None;
+                }
+                continue;
+            }
+            let (a, b) = ((lo - o) / d, (hi - o) / d);
+            t0 = t0.max(a.min(b));
+            t1 = t1.min(a.max(b));
+        }
+        (t0 <= t1).then_some(t0)
+    }
+
+    #[test]
+    fn ranges_match_analytic_circle_box_and_wall_distances() {
+        let cylinder = Obstacle::new(Arc::new(Shape::cylinder(0.8).unwrap()), pose(3.0, 7.0, 0.0));
+        let square = Obstacle::new(
+            Arc::new(Shape::rectangle(2.0, 1.0).unwrap()),
+            pose(7.0, 3.0, 0.0),
+        );
+        let world = World::from_parts(
+            WorldConfig::default(),
+            pose(1.0, 1.0, 0.0),
+            Point::new(9.0, 9.0),
+            vec![(cylinder, None), (square, None)],
+            0,
+        );
+        let mut lidar = Lidar::new(exact(), 0).unwrap();
+        let mut ranges = vec![0.0f32; lidar.beams()];
+        let mut rng = stream(1, Stream::Method);
+        let mut hits = [0usize; 3];
+        for _ in 0..500 {
+            let base = pose(
+                rng.random_range(0.1..9.9),
+                rng.random_range(0.1..9.9),
+                rng.random_range(-PI..PI),
+            );
+            let o = (base.translation.x, base.translation.y);
+            if (o.0 - 3.0).hypot(o.1 - 7.0) < 0.8
+                || ((o.0 - 7.0).abs() < 1.0 && (o.1 - 3.0).abs() < 0.5)
+            {
+                continue;
+            }
+            lidar.scan(&world, &base, &mut ranges);
+            for (k, &range) in ranges.iter().enumerate() {
+                let a = base.rotation.angle() + lidar.beam_angle_rad(k);
+                let d = (a.cos(), a.sin());
+                let wall = world.bounds().ray_exit(o.0, o.1, d.0, d.1);
+                let circle = ray_circle(o, d, (3.0, 7.0), 0.8).unwrap_or(f64::INFINITY);
+                let rect = ray_box(o, d, (6.0, 2.5), (8.0, 3.5)).unwrap_or(f64::INFINITY);
+                let expected = wall.min(circle).min(rect);
+                hits[if expected == circle {
+                    0
+                } else if expected == rect {
+                    1
+                } else {
+                    2
+                }] += 1;
+                assert_relative_eq!(f64::from(range), expected, max_relative = 1e-6);
+            }
+        }
+        assert!(
+            hits.iter().all(|&n| n > 1000),
+            "beams on circle, box, walls: {hits:?}"
+        );
+    }
+
+    /// Parry2d's `cast_ray` against every part and the four walls: the reference for the fast path.
+    fn parry_range(world: &World, origin: ParryVector, dir: ParryVector) -> f32 {
+        let ray = Ray::new(origin, dir);
+        let size = world.bounds().size_m as f32;
+        let half = 0.5 * size;
+        let walls = [
+            (
+                ParryPose::translation(-0.5, half),
+                Cuboid::new(ParryVector::new(0.5, size)),
+            ),
+            (
+                ParryPose::translation(size + 0.5, half),
+                Cuboid::new(ParryVector::new(0.5, size)),
+            ),
+            (
+                ParryPose::translation(half, -0.5),
+                Cuboid::new(ParryVector::new(size, 0.5)),
+            ),
+            (
+                ParryPose::translation(half, size + 0.5),
+                Cuboid::new(ParryVector::new(size, 0.5)),
+            ),
+        ];
+        let mut best = f32::INFINITY;
+        for (at, wall) in &walls {
+            if let Some(t) = wall.cast_ray(at, &ray, 100.0, true) {
+                best = best.min(t);
+            }
+        }
+        for obstacle in world.obstacles() {
+            let t = obstacle.pose().translation.vector;
+            let body = ParryPose::new(
+                ParryVector::new(t.x as f32, t.y as f32),
+                obstacle.pose().rotation.angle() as f32,
+            );
+            for (offset, shape) in obstacle.shape().parry_parts() {
+                if let Some(t) = shape
+                    .as_ref()
+                    .cast_ray(&(body * *offset), &ray, 100.0, true)
+                {
+                    best = best.min(t);
+                }
+            }
+        }
+        best
+    }
+
+    #[test]
+    fn ranges_match_parry_cast_ray_in_generated_worlds() {
+        let mut lidar = Lidar::new(exact(), 0).unwrap();
+        let mut ranges = vec![0.0f32; lidar.beams()];
+        let mut rng = stream(2, Stream::Method);
+        let footprint = crate::footprint::Footprint::circle(0.05).unwrap();
+        let (mut beams, mut off, mut worst) = (0usize, 0usize, 0.0f32);
+        for seed in 0..30 {
+            let mut world = World::generate(&WorldConfig::paper_train(), seed).unwrap();
+            for _ in 0..20 {
+                world.step(0.25);
+                let base = pose(
+                    rng.random_range(0.1..9.9),
+                    rng.random_range(0.1..9.9),
+                    rng.random_range(-PI..PI),
+                );
+                if world.footprint_collides(&footprint, &base) {
+                    continue;
+                }
+                lidar.scan(&world, &base, &mut ranges);
+                let origin = ParryVector::new(base.translation.x as f32, base.translation.y as f32);
+                for (k, &range) in ranges.iter().enumerate() {
+                    let a = base.rotation.angle() + lidar.beam_angle_rad(k);
+                    let reference = parry_range(
+                        &world,
+                        origin,
+                        ParryVector::new(a.cos() as f32, a.sin() as f32),
+                    );
+                    let difference = (range - reference).abs();
+                    worst = worst.max(difference);
+                    off += usize::from(difference > 5e-3);
+                    beams += 1;
+                }
+            }
+        }
+        assert!(beams > 50_000, "{beams} beams compared");
+        // parry's polygon ray cast is GJK-based in f32 with a tolerance of a few millimetres (DESIGN §6); a
+        // beam that grazes a corner exactly may be a hit for one test and a miss for the other, so one in
+        // 10^4 may differ by more. Anything systematic (a wrong sector, a missed part) fails.
+        assert!(
+            off * 10_000 <= beams,
+            "{off} of {beams} beams differ from parry2d by > 5 mm (worst {worst} m)"
+        );
+        eprintln!("lidar vs parry2d: {off} of {beams} beams differ by > 5 mm; worst {worst} m");
+    }
+
+    #[test]
+    fn partial_field_of_view_and_mount_offset_see_the_same_world() {
+        let disc = Obstacle::new(Arc::new(Shape::cylinder(0.5).unwrap()), pose(5.0, 5.0, 0.0));
+        let world = World::from_parts(
+            WorldConfig::default(),
+            pose(1.0, 1.0, 0.0),
+            Point::new(9.0, 9.0),
+            vec![(disc, None)],
+            0,
+        );
+        let config = LidarConfig {
+            beams: 90,
+            fov_rad: 1.5 * PI,
+            mount_x_m: 0.2,
+            mount_yaw_rad: 0.3,
+            ..exact()
+        };
+        let mut lidar = Lidar::new(config, 0).unwrap();
+        let mut ranges = vec![0.0f32; 90];
+        let base = pose(2.0, 4.0, 0.4);
+        lidar.scan(&world, &base, &mut ranges);
+        let laser = base * lidar.mount();
+        let o = (laser.translation.x, laser.translation.y);
+        for (k, &range) in ranges.iter().enumerate() {
+            let a = laser.rotation.angle() + lidar.beam_angle_rad(k);
+            let d = (a.cos(), a.sin());
+            let expected = ray_circle(o, d, (5.0, 5.0), 0.5)
+                .unwrap_or(f64::INFINITY)
+                .min(world.bounds().ray_exit(o.0, o.1, d.0, d.1));
+            assert_relative_eq!(f64::from(range), expected, max_relative = 1e-6);
+        }
+        // The scan's geometry passes the core's LaserScan checks unchanged.
+        lidar.laser_scan(&ranges).validate().unwrap();
+    }
+
+    #[test]
+    fn default_scan_geometry_puts_beam_k_in_observation_bin_k() {
+        let lidar = Lidar::new(LidarConfig::default(), 0).unwrap();
+        let ranges = vec![1.0f32; 144];
+        let scan = lidar.laser_scan(&ranges);
+        scan.validate().unwrap();
+        let bin = TAU / 144.0;
+        for k in 0..144 {
+            let angle = scan.beam_angle_rad(k);
+            assert_eq!(((angle + PI) / bin).floor() as usize, k);
+        }
+    }
+
+    #[test]
+    fn noise_dropout_and_range_limit_follow_the_config() {
+        let world = World::from_parts(
+            WorldConfig::default(),
+            pose(5.0, 5.0, 0.0),
+            Point::new(9.0, 9.0),
+            vec![],
+            0,
+        );
+        let config = LidarConfig {
+            noise_std_m: 0.05,
+            dropout_probability: 0.1,
+            range_max_m: 100.0,
+            ..LidarConfig::default()
+        };
+        let mut lidar = Lidar::new(config, 9).unwrap();
+        let mut exact_lidar = Lidar::new(exact(), 0).unwrap();
+        let (mut ranges, mut truth) = (vec![0.0f32; 144], vec![0.0f32; 144]);
+        let base = pose(5.0, 5.0, 0.0);
+        exact_lidar.scan(&world, &base, &mut truth);
+        let (mut n, mut dropped, mut sum, mut sum2) = (0usize, 0usize, 0.0, 0.0);
+        for _ in 0..200 {
+            lidar.scan(&world, &base, &mut ranges);
+            for (r, t) in ranges.iter().zip(&truth) {
+                n += 1;
+                if r.is_nan() {
+                    dropped += 1;
+                } else {
+                    let e = f64::from(r - t);
+                    sum += e;
+                    sum2 += e * e;
+                }
+            }
+        }
+        let valid = (n - dropped) as f64;
+        let (mean, std) = (sum / valid, (sum2 / valid - (sum / valid).powi(2)).sqrt());
+        assert!(
+            mean.abs() < 0.002 && (std - 0.05).abs() < 0.002,
+            "noise mean {mean}, std {std}"
+        );
+        let rate = dropped as f64 / n as f64;
+        assert!((rate - 0.1).abs() < 0.01, "dropout rate {rate}");
+        // Walls 5 m away are beyond a 4 m range: no return.
+        let mut short = Lidar::new(
+            LidarConfig {
+                range_max_m: 4.0,
+                ..exact()
+            },
+            0,
+        )
+        .unwrap();
+        short.scan(&world, &base, &mut ranges);
+        assert!(ranges.iter().all(|r| *r == f32::INFINITY));
+        assert!(matches!(
+            Lidar::new(
+                LidarConfig {
+                    beams: 0,
+                    ..LidarConfig::default()
+                },
+                0
+            ),
+            Err(LidarError::InvalidConfig { key: "beams", .. })
+        ));
     }
 }

@@ -65,7 +65,10 @@ mod tests {
     fn streams_are_reproducible_and_distinct() {
         let draw = |mut rng: ChaCha8Rng| -> Vec<u64> { (0..8).map(|_| rng.random()).collect() };
         assert_eq!(draw(stream(7, Stream::Map)), draw(stream(7, Stream::Map)));
-        assert_ne!(draw(stream(7, Stream::Map)), draw(stream(7, Stream::ObstacleMotion)));
+        assert_ne!(
+            draw(stream(7, Stream::Map)),
+            draw(stream(7, Stream::ObstacleMotion))
+        );
         assert_ne!(draw(stream(7, Stream::Map)), draw(stream(8, Stream::Map)));
     }
 }

@@ -69,7 +69,11 @@ impl ActuatorRanges {
     /// The paper's evaluation (§V-A): ±40 % on velocity and acceleration limits; lag, noise and bias keep
     /// the training ranges.
     pub fn paper_eval() -> Self {
-        Self { accel_limit_scale: [0.6, 1.4], velocity_limit_scale: [0.6, 1.4], ..Self::default() }
+        Self {
+            accel_limit_scale: [0.6, 1.4],
+            velocity_limit_scale: [0.6, 1.4],
+            ..Self::default()
+        }
     }
 
     /// A perfect actuator: no lag (`τ = 1`), nominal limits, no noise, no bias.
@@ -93,16 +97,37 @@ impl ActuatorRanges {
             if lo.is_finite() && hi.is_finite() && min <= lo && lo <= hi && hi <= max {
                 Ok(())
             } else {
-                Err(RobotError::InvalidConfig { key, reason: "must be an increasing finite range within its domain" })
+                Err(RobotError::InvalidConfig {
+                    key,
+                    reason: "must be an increasing finite range within its domain",
+                })
             }
         };
         check("lag_tau", self.lag_tau, f64::MIN_POSITIVE, 1.0)?;
-        check("accel_limit_scale", self.accel_limit_scale, f64::MIN_POSITIVE, f64::MAX)?;
-        check("velocity_limit_scale", self.velocity_limit_scale, f64::MIN_POSITIVE, f64::MAX)?;
+        check(
+            "accel_limit_scale",
+            self.accel_limit_scale,
+            f64::MIN_POSITIVE,
+            f64::MAX,
+        )?;
+        check(
+            "velocity_limit_scale",
+            self.velocity_limit_scale,
+            f64::MIN_POSITIVE,
+            f64::MAX,
+        )?;
         check("noise_sigma", self.noise_sigma, 0.0, f64::MAX)?;
-        check("angular_bias_radps", self.angular_bias_radps, f64::MIN, f64::MAX)?;
+        check(
+            "angular_bias_radps",
+            self.angular_bias_radps,
+            f64::MIN,
+            f64::MAX,
+        )?;
         if !(self.nominal_period_s.is_finite() && self.nominal_period_s > 0.0) {
-            return Err(RobotError::InvalidConfig { key: "nominal_period_s", reason: "must be positive and finite" });
+            return Err(RobotError::InvalidConfig {
+                key: "nominal_period_s",
+                reason: "must be positive and finite",
+            });
         }
         Ok(())
     }
@@ -188,9 +213,19 @@ pub enum RobotError {
 /// The executed (actuator) state per chassis family.
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Executed {
-    Unicycle { v_mps: f64, omega_radps: f64 },
-    Holonomic { vx_mps: f64, vy_mps: f64, omega_radps: f64 },
-    Ackermann { v_mps: f64, steering_rad: f64 },
+    Unicycle {
+        v_mps: f64,
+        omega_radps: f64,
+    },
+    Holonomic {
+        vx_mps: f64,
+        vy_mps: f64,
+        omega_radps: f64,
+    },
+    Ackermann {
+        v_mps: f64,
+        steering_rad: f64,
+    },
 }
 
 /// A simulated robot: actuator state, ground truth and odometry.
@@ -211,15 +246,37 @@ impl Robot {
     /// A robot at `start` (world frame), at rest, with this episode's actuator and odometry errors.
     /// Actuator noise draws from [`Stream::ActuatorNoise`] of `seed`, odometry errors from
     /// [`Stream::Odometry`].
-    pub fn new(spec: ChassisSpec, params: ActuatorParams, odometry: OdometryConfig, start: Pose, seed: u64) -> Self {
+    pub fn new(
+        spec: ChassisSpec,
+        params: ActuatorParams,
+        odometry: OdometryConfig,
+        start: Pose,
+        seed: u64,
+    ) -> Self {
         let limits = scaled_limits(&spec.limits, &params);
         let executed = match spec.limits {
-            Chassis::Unicycle(_) => Executed::Unicycle { v_mps: 0.0, omega_radps: 0.0 },
-            Chassis::Holonomic(_) => Executed::Holonomic { vx_mps: 0.0, vy_mps: 0.0, omega_radps: 0.0 },
-            Chassis::Ackermann(_) => Executed::Ackermann { v_mps: 0.0, steering_rad: 0.0 },
+            Chassis::Unicycle(_) => Executed::Unicycle {
+                v_mps: 0.0,
+                omega_radps: 0.0,
+            },
+            Chassis::Holonomic(_) => Executed::Holonomic {
+                vx_mps: 0.0,
+                vy_mps: 0.0,
+                omega_radps: 0.0,
+            },
+            Chassis::Ackermann(_) => Executed::Ackermann {
+                v_mps: 0.0,
+                steering_rad: 0.0,
+            },
         };
         let mut odometry_rng = stream(seed, Stream::Odometry);
-        let mut symmetric = |max: f64| if max > 0.0 { odometry_rng.random_range(-max..=max) } else { 0.0 };
+        let mut symmetric = |max: f64| {
+            if max > 0.0 {
+                odometry_rng.random_range(-max..=max)
+            } else {
+                0.0
+            }
+        };
         let odometry_errors = [
             symmetric(odometry.linear_scale_error),
             symmetric(odometry.angular_scale_error),
@@ -231,7 +288,10 @@ impl Robot {
             limits,
             executed,
             ground_truth: start,
-            odometry: Odometry { pose: Pose::identity(), twist: Twist::default() },
+            odometry: Odometry {
+                pose: Pose::identity(),
+                twist: Twist::default(),
+            },
             odometry_errors,
             noise_rng: stream(seed, Stream::ActuatorNoise),
         }
@@ -292,7 +352,11 @@ impl Robot {
         } else {
             Ok(())
         };
-        let command = if verdict.is_ok() { *command } else { self.limits.zero_command() };
+        let command = if verdict.is_ok() {
+            *command
+        } else {
+            self.limits.zero_command()
+        };
         self.actuate(&command, dt_s);
         let twist = self.executed_twist();
         self.ground_truth *= exp_twist(&twist, dt_s);
@@ -314,28 +378,62 @@ impl Robot {
         let sigma = p.noise_sigma;
         let rng = &mut self.noise_rng;
         let mut lag = |previous: f64, stepped: f64, max: f64| {
-            let noise: f64 = if sigma > 0.0 { rng.sample::<f64, _>(StandardNormal) * sigma * stepped.abs() } else { 0.0 };
+            let noise: f64 = if sigma > 0.0 {
+                rng.sample::<f64, _>(StandardNormal) * sigma * stepped.abs()
+            } else {
+                0.0
+            };
             (tau * stepped + (1.0 - tau) * previous + noise).clamp(-max, max)
         };
-        let towards = |previous: f64, target: f64, max_step: f64| previous + (target - previous).clamp(-max_step, max_step);
+        let towards = |previous: f64, target: f64, max_step: f64| {
+            previous + (target - previous).clamp(-max_step, max_step)
+        };
         self.executed = match (self.executed, *command, self.limits) {
-            (Executed::Unicycle { v_mps, omega_radps }, Command::Unicycle { v_mps: v_cmd, omega_radps: w_cmd }, Chassis::Unicycle(l)) => {
-                Executed::Unicycle {
-                    v_mps: lag(v_mps, towards(v_mps, v_cmd, l.max_accel_mps2 * dt_s), l.max_speed_mps),
-                    omega_radps: lag(omega_radps, towards(omega_radps, w_cmd, l.max_yaw_accel_radps2 * dt_s), l.max_yaw_rate_radps),
-                }
-            }
             (
-                Executed::Holonomic { vx_mps, vy_mps, omega_radps },
-                Command::Holonomic { vx_mps: x_cmd, vy_mps: y_cmd, omega_radps: w_cmd },
+                Executed::Unicycle { v_mps, omega_radps },
+                Command::Unicycle {
+                    v_mps: v_cmd,
+                    omega_radps: w_cmd,
+                },
+                Chassis::Unicycle(l),
+            ) => Executed::Unicycle {
+                v_mps: lag(
+                    v_mps,
+                    towards(v_mps, v_cmd, l.max_accel_mps2 * dt_s),
+                    l.max_speed_mps,
+                ),
+                omega_radps: lag(
+                    omega_radps,
+                    towards(omega_radps, w_cmd, l.max_yaw_accel_radps2 * dt_s),
+                    l.max_yaw_rate_radps,
+                ),
+            },
+            (
+                Executed::Holonomic {
+                    vx_mps,
+                    vy_mps,
+                    omega_radps,
+                },
+                Command::Holonomic {
+                    vx_mps: x_cmd,
+                    vy_mps: y_cmd,
+                    omega_radps: w_cmd,
+                },
                 Chassis::Holonomic(l),
             ) => {
                 // The acceleration limit bounds the change of the planar velocity vector.
                 let (dx, dy) = (x_cmd - vx_mps, y_cmd - vy_mps);
                 let change = dx.hypot(dy);
                 let allowed = l.max_accel_mps2 * dt_s;
-                let k = if change > allowed { allowed / change } else { 1.0 };
-                let (mut x, mut y) = (lag(vx_mps, vx_mps + k * dx, l.max_speed_mps), lag(vy_mps, vy_mps + k * dy, l.max_speed_mps));
+                let k = if change > allowed {
+                    allowed / change
+                } else {
+                    1.0
+                };
+                let (mut x, mut y) = (
+                    lag(vx_mps, vx_mps + k * dx, l.max_speed_mps),
+                    lag(vy_mps, vy_mps + k * dy, l.max_speed_mps),
+                );
                 let speed = x.hypot(y);
                 if speed > l.max_speed_mps {
                     (x, y) = (x * l.max_speed_mps / speed, y * l.max_speed_mps / speed);
@@ -343,20 +441,40 @@ impl Robot {
                 Executed::Holonomic {
                     vx_mps: x,
                     vy_mps: y,
-                    omega_radps: lag(omega_radps, towards(omega_radps, w_cmd, l.max_yaw_accel_radps2 * dt_s), l.max_yaw_rate_radps),
+                    omega_radps: lag(
+                        omega_radps,
+                        towards(omega_radps, w_cmd, l.max_yaw_accel_radps2 * dt_s),
+                        l.max_yaw_rate_radps,
+                    ),
                 }
             }
             (
-                Executed::Ackermann { v_mps, steering_rad },
-                Command::Ackermann { v_mps: v_cmd, steering_rad: s_cmd, .. },
+                Executed::Ackermann {
+                    v_mps,
+                    steering_rad,
+                },
+                Command::Ackermann {
+                    v_mps: v_cmd,
+                    steering_rad: s_cmd,
+                    ..
+                },
                 Chassis::Ackermann(l),
             ) => {
                 let max_steer = l.max_steering_rad();
-                let steer = towards(steering_rad, s_cmd.clamp(-max_steer, max_steer), l.max_steering_rate_radps * dt_s);
+                let steer = towards(
+                    steering_rad,
+                    s_cmd.clamp(-max_steer, max_steer),
+                    l.max_steering_rate_radps * dt_s,
+                );
                 Executed::Ackermann {
-                    v_mps: lag(v_mps, towards(v_mps, v_cmd, l.max_accel_mps2 * dt_s), l.max_speed_mps),
+                    v_mps: lag(
+                        v_mps,
+                        towards(v_mps, v_cmd, l.max_accel_mps2 * dt_s),
+                        l.max_speed_mps,
+                    ),
                     // The steering servo lags like the drive but carries no velocity noise.
-                    steering_rad: (tau * steer + (1.0 - tau) * steering_rad).clamp(-max_steer, max_steer),
+                    steering_rad: (tau * steer + (1.0 - tau) * steering_rad)
+                        .clamp(-max_steer, max_steer),
                 }
             }
             _ => unreachable!("apply only passes commands of the robot's own chassis"),
@@ -366,15 +484,39 @@ impl Robot {
     fn twist_of(&self, executed: Executed) -> Twist {
         let bias = self.params.angular_bias_radps;
         match (executed, self.limits) {
-            (Executed::Unicycle { v_mps, omega_radps }, _) => Twist { vx_mps: v_mps, vy_mps: 0.0, omega_radps: omega_radps + bias },
-            (Executed::Holonomic { vx_mps, vy_mps, omega_radps }, _) => Twist { vx_mps, vy_mps, omega_radps: omega_radps + bias },
-            (Executed::Ackermann { v_mps, steering_rad }, Chassis::Ackermann(l)) => Twist {
+            (Executed::Unicycle { v_mps, omega_radps }, _) => Twist {
+                vx_mps: v_mps,
+                vy_mps: 0.0,
+                omega_radps: omega_radps + bias,
+            },
+            (
+                Executed::Holonomic {
+                    vx_mps,
+                    vy_mps,
+                    omega_radps,
+                },
+                _,
+            ) => Twist {
+                vx_mps,
+                vy_mps,
+                omega_radps: omega_radps + bias,
+            },
+            (
+                Executed::Ackermann {
+                    v_mps,
+                    steering_rad,
+                },
+                Chassis::Ackermann(l),
+            ) => Twist {
                 vx_mps: v_mps,
                 vy_mps: 0.0,
                 // A car cannot yaw standing still: its bias (a steering offset) scales with speed.
-                omega_radps: v_mps * steering_rad.tan() / l.wheelbase_m + bias * v_mps.abs() / l.max_speed_mps,
+                omega_radps: v_mps * steering_rad.tan() / l.wheelbase_m
+                    + bias * v_mps.abs() / l.max_speed_mps,
             },
-            (Executed::Ackermann { .. }, _) => unreachable!("Ackermann state only exists on an Ackermann chassis"),
+            (Executed::Ackermann { .. }, _) => {
+                unreachable!("Ackermann state only exists on an Ackermann chassis")
+            }
         }
     }
 }
@@ -420,5 +562,377 @@ fn exp_twist(t: &Twist, dt_s: f64) -> Pose {
 }
 
 fn uniform(rng: &mut impl Rng, [lo, hi]: [f64; 2]) -> f64 {
-    if hi > lo { rng.random_range(lo..hi) } else { lo }
+    if hi > lo {
+        rng.random_range(lo..hi)
+    } else {
+        lo
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::chassis::{ChassisKind, ChassisSelection, Variant};
+    use approx::assert_relative_eq;
+    use asyncshield_core::math::yaw;
+    use std::f64::consts::PI;
+
+    fn spec(kind: ChassisKind, variant: Variant) -> ChassisSpec {
+        ChassisSpec::of(ChassisSelection { kind, variant })
+    }
+
+    /// A robot with no lag, noise or bias and effectively unlimited acceleration.
+    fn ideal_robot(kind: ChassisKind) -> Robot {
+        let params = ActuatorParams {
+            accel_limit_scale: 1e6,
+            ..ActuatorRanges::ideal().sample(&mut stream(0, Stream::Actuator))
+        };
+        Robot::new(
+            spec(kind, Variant::A),
+            params,
+            OdometryConfig::default(),
+            Pose::identity(),
+            0,
+        )
+    }
+
+    fn random_command(limits: &Chassis, rng: &mut impl Rng) -> Command {
+        // Up to three times the limits, so clipping is exercised.
+        let mut r = |m: f64| rng.random_range(-3.0 * m..3.0 * m);
+        match *limits {
+            Chassis::Unicycle(l) => Command::Unicycle {
+                v_mps: r(l.max_speed_mps),
+                omega_radps: r(l.max_yaw_rate_radps),
+            },
+            Chassis::Holonomic(l) => Command::Holonomic {
+                vx_mps: r(l.max_speed_mps),
+                vy_mps: r(l.max_speed_mps),
+                omega_radps: r(l.max_yaw_rate_radps),
+            },
+            Chassis::Ackermann(l) => Command::Ackermann {
+                v_mps: r(l.max_speed_mps),
+                steering_rad: r(1.0),
+                wheelbase_m: l.wheelbase_m,
+            },
+        }
+    }
+
+    #[test]
+    fn executed_velocities_respect_the_episode_limits() {
+        let mut rng = stream(5, Stream::Method);
+        for kind in [
+            ChassisKind::Unicycle,
+            ChassisKind::Doggo,
+            ChassisKind::Racecar,
+        ] {
+            for variant in [Variant::A, Variant::B] {
+                for episode in 0..20 {
+                    let ranges = ActuatorRanges {
+                        noise_sigma: [0.0, 0.0],
+                        ..ActuatorRanges::paper_eval()
+                    };
+                    let params = ranges.sample(&mut stream(episode, Stream::Actuator));
+                    let mut robot = Robot::new(
+                        spec(kind, variant),
+                        params,
+                        OdometryConfig::default(),
+                        Pose::identity(),
+                        episode,
+                    );
+                    let limits = *robot.limits();
+                    let mut previous = robot.executed_twist();
+                    let mut previous_steer = 0.0f64;
+                    for _ in 0..400 {
+                        robot
+                            .apply(&random_command(&limits, &mut rng), 0.05)
+                            .unwrap();
+                        let t = robot.executed_twist();
+                        let bias = params.angular_bias_radps;
+                        let eps = 1e-12;
+                        match limits {
+                            Chassis::Unicycle(l) => {
+                                assert!(t.vx_mps.abs() <= l.max_speed_mps + eps);
+                                assert!((t.omega_radps - bias).abs() <= l.max_yaw_rate_radps + eps);
+                                assert!(
+                                    (t.vx_mps - previous.vx_mps).abs()
+                                        <= l.max_accel_mps2 * 0.05 + eps
+                                );
+                                assert!(
+                                    (t.omega_radps - previous.omega_radps).abs()
+                                        <= l.max_yaw_accel_radps2 * 0.05 + eps
+                                );
+                            }
+                            Chassis::Holonomic(l) => {
+                                assert!(t.vx_mps.hypot(t.vy_mps) <= l.max_speed_mps + eps);
+                                let change =
+                                    (t.vx_mps - previous.vx_mps).hypot(t.vy_mps - previous.vy_mps);
+                                assert!(change <= l.max_accel_mps2 * 0.05 + eps);
+                                assert!((t.omega_radps - bias).abs() <= l.max_yaw_rate_radps + eps);
+                            }
+                            Chassis::Ackermann(l) => {
+                                assert!(t.vx_mps.abs() <= l.max_speed_mps + eps);
+                                assert!(
+                                    (t.vx_mps - previous.vx_mps).abs()
+                                        <= l.max_accel_mps2 * 0.05 + eps
+                                );
+                                let Executed::Ackermann { steering_rad, .. } = robot.executed
+                                else {
+                                    unreachable!()
+                                };
+                                assert!(steering_rad.abs() <= l.max_steering_rad() + eps);
+                                assert!(
+                                    (steering_rad - previous_steer).abs()
+                                        <= l.max_steering_rate_radps * 0.05 + eps
+                                );
+                                previous_steer = steering_rad;
+                            }
+                        }
+                        previous = t;
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn noise_never_breaks_the_velocity_limit() {
+        let params = ActuatorParams {
+            noise_sigma: 0.2,
+            ..ActuatorRanges::paper_train().sample(&mut stream(1, Stream::Actuator))
+        };
+        let mut robot = Robot::new(
+            spec(ChassisKind::Unicycle, Variant::A),
+            params,
+            OdometryConfig::default(),
+            Pose::identity(),
+            1,
+        );
+        let Chassis::Unicycle(l) = *robot.limits() else {
+            unreachable!()
+        };
+        let mut spread = 0.0f64;
+        for _ in 0..2000 {
+            robot
+                .apply(
+                    &Command::Unicycle {
+                        v_mps: 5.0,
+                        omega_radps: 0.0,
+                    },
+                    0.05,
+                )
+                .unwrap();
+            let v = robot.executed_twist().vx_mps;
+            assert!(v.abs() <= l.max_speed_mps);
+            spread = spread.max(l.max_speed_mps - v);
+        }
+        assert!(spread > 0.01, "noise is present");
+    }
+
+    #[test]
+    fn lag_follows_the_first_order_law_at_any_step_length() {
+        let params = ActuatorParams {
+            lag_tau: 0.3,
+            accel_limit_scale: 100.0,
+            velocity_limit_scale: 1.0,
+            noise_sigma: 0.0,
+            angular_bias_radps: 0.0,
+            nominal_period_s: 0.05,
+        };
+        let make = || {
+            Robot::new(
+                spec(ChassisKind::Unicycle, Variant::A),
+                params,
+                OdometryConfig::default(),
+                Pose::identity(),
+                0,
+            )
+        };
+        let (mut coarse, mut fine) = (make(), make());
+        let command = Command::Unicycle {
+            v_mps: 0.8,
+            omega_radps: 0.0,
+        };
+        for n in 1..=20 {
+            coarse.apply(&command, 0.05).unwrap();
+            fine.apply(&command, 0.025).unwrap();
+            fine.apply(&command, 0.025).unwrap();
+            let expected = 0.8 * (1.0 - 0.7f64.powi(n));
+            assert_relative_eq!(coarse.executed_twist().vx_mps, expected, epsilon = 1e-12);
+            assert_relative_eq!(fine.executed_twist().vx_mps, expected, epsilon = 1e-12);
+        }
+    }
+
+    #[test]
+    fn ideal_kinematics_are_exact() {
+        // A unicycle at v = 0.5, ω = 0.5 drives a circle of radius 1 and is back after 4π s.
+        let mut robot = ideal_robot(ChassisKind::Unicycle);
+        let command = Command::Unicycle {
+            v_mps: 0.5,
+            omega_radps: 0.5,
+        };
+        let dt_s = 4.0 * PI / 250.0;
+        let mut farthest = 0.0f64;
+        for _ in 0..250 {
+            robot.apply(&command, dt_s).unwrap();
+            farthest = farthest.max(robot.ground_truth().translation.vector.norm());
+        }
+        assert!(robot.ground_truth().translation.vector.norm() < 1e-9);
+        assert_relative_eq!(farthest, 2.0, epsilon = 1e-9);
+        // A holonomic base strafes left without turning.
+        let mut doggo = ideal_robot(ChassisKind::Doggo);
+        for _ in 0..40 {
+            doggo
+                .apply(
+                    &Command::Holonomic {
+                        vx_mps: 0.0,
+                        vy_mps: 0.4,
+                        omega_radps: 0.0,
+                    },
+                    0.05,
+                )
+                .unwrap();
+        }
+        assert_relative_eq!(doggo.ground_truth().translation.x, 0.0, epsilon = 1e-12);
+        assert!(doggo.ground_truth().translation.y > 0.7);
+        assert_relative_eq!(yaw(&doggo.ground_truth()), 0.0, epsilon = 1e-12);
+        // A racecar at full lock circles at its minimum turning radius.
+        let mut car = ideal_robot(ChassisKind::Racecar);
+        let Chassis::Ackermann(l) = *car.limits() else {
+            unreachable!()
+        };
+        let command = Command::Ackermann {
+            v_mps: 0.5,
+            steering_rad: 1.0,
+            wheelbase_m: l.wheelbase_m,
+        };
+        for _ in 0..100 {
+            car.apply(&command, 0.05).unwrap();
+        }
+        let t = car.executed_twist();
+        assert_relative_eq!(
+            t.vx_mps / t.omega_radps,
+            l.min_turning_radius_m,
+            epsilon = 1e-9
+        );
+    }
+
+    #[test]
+    fn odometry_matches_ground_truth_unless_it_drifts() {
+        let params = ActuatorRanges::paper_train().sample(&mut stream(3, Stream::Actuator));
+        let start = pose(2.0, 3.0, 1.0);
+        let make = |odometry| {
+            Robot::new(
+                spec(ChassisKind::Unicycle, Variant::A),
+                params,
+                odometry,
+                start,
+                3,
+            )
+        };
+        let drift = OdometryConfig {
+            linear_scale_error: 0.05,
+            angular_scale_error: 0.05,
+            yaw_rate_bias_radps: 0.02,
+        };
+        let (mut exact, mut drifting) = (make(OdometryConfig::default()), make(drift));
+        for _ in 0..200 {
+            let command = Command::Unicycle {
+                v_mps: 0.6,
+                omega_radps: 0.3,
+            };
+            exact.apply(&command, 0.05).unwrap();
+            drifting.apply(&command, 0.05).unwrap();
+        }
+        let relative = start.inverse() * exact.ground_truth();
+        assert_relative_eq!(
+            exact.odometry().pose.translation.vector,
+            relative.translation.vector,
+            epsilon = 1e-9
+        );
+        assert_eq!(
+            exact.ground_truth(),
+            drifting.ground_truth(),
+            "odometry errors never move the robot"
+        );
+        let error =
+            (drifting.odometry().pose.translation.vector - relative.translation.vector).norm();
+        assert!(error > 0.01, "drift of {error} m");
+    }
+
+    #[test]
+    fn bad_commands_stop_the_robot_and_say_why() {
+        let mut robot = ideal_robot(ChassisKind::Unicycle);
+        for _ in 0..10 {
+            robot
+                .apply(
+                    &Command::Unicycle {
+                        v_mps: 0.5,
+                        omega_radps: 0.0,
+                    },
+                    0.05,
+                )
+                .unwrap();
+        }
+        let moving = robot.executed_twist().vx_mps;
+        assert_eq!(
+            robot.apply(
+                &Command::Unicycle {
+                    v_mps: f64::NAN,
+                    omega_radps: 0.0
+                },
+                0.05
+            ),
+            Err(RobotError::NonFiniteCommand)
+        );
+        assert!(robot.executed_twist().vx_mps < moving, "decelerating");
+        assert!(
+            robot
+                .ground_truth()
+                .translation
+                .vector
+                .iter()
+                .all(|v| v.is_finite())
+        );
+        let wrong = Command::Holonomic {
+            vx_mps: 0.1,
+            vy_mps: 0.0,
+            omega_radps: 0.0,
+        };
+        assert_eq!(robot.apply(&wrong, 0.05), Err(RobotError::WrongChassis));
+        let before = robot.ground_truth();
+        assert!(matches!(
+            robot.apply(&wrong, f64::NAN),
+            Err(RobotError::InvalidStep { .. })
+        ));
+        assert!(matches!(
+            robot.apply(&wrong, -1.0),
+            Err(RobotError::InvalidStep { .. })
+        ));
+        assert_eq!(robot.ground_truth(), before);
+    }
+
+    #[test]
+    fn eval_ranges_scale_limits_by_at_most_forty_percent() {
+        let ranges = ActuatorRanges::paper_eval();
+        ranges.validate().unwrap();
+        let mut rng = stream(0, Stream::Actuator);
+        for _ in 0..1000 {
+            let p = ranges.sample(&mut rng);
+            assert!(
+                (0.6..1.4).contains(&p.velocity_limit_scale)
+                    && (0.6..1.4).contains(&p.accel_limit_scale)
+            );
+            assert!((0.2..0.9).contains(&p.lag_tau) && (0.05..0.2).contains(&p.noise_sigma));
+            assert!((-0.05..0.05).contains(&p.angular_bias_radps));
+        }
+        let bad = ActuatorRanges {
+            lag_tau: [0.9, 0.2],
+            ..ActuatorRanges::default()
+        };
+        assert!(matches!(
+            bad.validate(),
+            Err(RobotError::InvalidConfig { key: "lag_tau", .. })
+        ));
+        assert!(toml::from_str::<ActuatorRanges>("lag = [0.1, 0.2]").is_err());
+    }
 }

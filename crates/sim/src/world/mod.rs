@@ -8,6 +8,8 @@
 
 mod placed;
 mod shape;
+#[cfg(test)]
+mod tests;
 
 use std::f64::consts::{PI, TAU};
 use std::sync::Arc;
@@ -40,7 +42,11 @@ pub struct ShapeWeights {
 
 impl Default for ShapeWeights {
     fn default() -> Self {
-        Self { cylinder: 1.0, convex_polygon: 1.0, irregular: 1.0 }
+        Self {
+            cylinder: 1.0,
+            convex_polygon: 1.0,
+            irregular: 1.0,
+        }
     }
 }
 
@@ -79,7 +85,9 @@ pub struct WorldConfig {
     pub start_heading_spread_rad: f64,
     /// Cell size of the feasibility grid, metres.
     pub feasibility_resolution_m: f64,
-    /// Extra inflation beyond `robot_radius_m` on the feasibility grid, metres.
+    /// Extra inflation beyond `robot_radius_m` on the feasibility grid, metres. At least
+    /// `feasibility_resolution_m / √2` guarantees that the robot's disc fits everywhere along the path
+    /// between the free cell centres A* connects.
     pub feasibility_margin_m: f64,
     /// Layouts tried before giving up.
     pub max_attempts: usize,
@@ -103,7 +111,7 @@ impl Default for WorldConfig {
             min_start_goal_distance_m: 7.0,
             start_heading_spread_rad: PI / 4.0,
             feasibility_resolution_m: 0.2,
-            feasibility_margin_m: 0.1,
+            feasibility_margin_m: 0.15,
             max_attempts: 500,
         }
     }
@@ -117,7 +125,11 @@ impl WorldConfig {
 
     /// The paper's evaluation environment (§V-A): 7 static + 4 dynamic obstacles.
     pub fn paper_eval() -> Self {
-        Self { static_obstacles: 7, dynamic_obstacles: 4, ..Self::default() }
+        Self {
+            static_obstacles: 7,
+            dynamic_obstacles: 4,
+            ..Self::default()
+        }
     }
 
     /// Checks every field; the error names the first offending key.
@@ -125,32 +137,50 @@ impl WorldConfig {
     /// # Errors
     /// [`WorldError::InvalidConfig`] naming the key and why.
     pub fn validate(&self) -> Result<(), WorldError> {
-        let bad = |key: &'static str, reason: &'static str| Err(WorldError::InvalidConfig { key, reason });
-        let range_ok = |r: [f64; 2], min: f64| r[0].is_finite() && r[1].is_finite() && r[0] >= min && r[0] <= r[1];
+        let bad = |key: &'static str, reason: &'static str| {
+            Err(WorldError::InvalidConfig { key, reason })
+        };
+        let range_ok = |r: [f64; 2], min: f64| {
+            r[0].is_finite() && r[1].is_finite() && r[0] >= min && r[0] <= r[1]
+        };
         let non_negative = |v: f64| v.is_finite() && v >= 0.0;
         if !(self.size_m.is_finite() && self.size_m > 0.0) {
             return bad("size_m", "must be positive and finite");
         }
         if !range_ok(self.equivalent_radius_m, 0.0) || self.equivalent_radius_m[0] <= 0.0 {
-            return bad("equivalent_radius_m", "must be an increasing range of positive radii");
+            return bad(
+                "equivalent_radius_m",
+                "must be an increasing range of positive radii",
+            );
         }
         if 2.0 * self.equivalent_radius_m[1] >= self.size_m {
             return bad("equivalent_radius_m", "obstacles must fit in the map");
         }
         let w = self.shape_weights;
-        if ![w.cylinder, w.convex_polygon, w.irregular].into_iter().all(non_negative)
+        if ![w.cylinder, w.convex_polygon, w.irregular]
+            .into_iter()
+            .all(non_negative)
             || w.cylinder + w.convex_polygon + w.irregular <= 0.0
         {
             return bad("shape_weights", "must be non-negative with a positive sum");
         }
         if !range_ok(self.dynamic_speed_mps, 0.0) {
-            return bad("dynamic_speed_mps", "must be an increasing range of non-negative speeds");
+            return bad(
+                "dynamic_speed_mps",
+                "must be an increasing range of non-negative speeds",
+            );
         }
         if !range_ok(self.dynamic_turn_rate_rps, 0.0) {
-            return bad("dynamic_turn_rate_rps", "must be an increasing range of non-negative rates");
+            return bad(
+                "dynamic_turn_rate_rps",
+                "must be an increasing range of non-negative rates",
+            );
         }
         if !range_ok(self.dynamic_segment_s, 0.0) || self.dynamic_segment_s[1] <= 0.0 {
-            return bad("dynamic_segment_s", "must be an increasing range with a positive end");
+            return bad(
+                "dynamic_segment_s",
+                "must be an increasing range with a positive end",
+            );
         }
         if !(self.robot_radius_m.is_finite() && self.robot_radius_m > 0.0) {
             return bad("robot_radius_m", "must be positive and finite");
@@ -168,14 +198,21 @@ impl WorldConfig {
             }
         }
         let free_side = self.size_m - 2.0 * (self.robot_radius_m + self.wall_clearance_m);
-        if free_side <= 0.0 || self.min_start_goal_distance_m > free_side * std::f64::consts::SQRT_2 {
-            return bad("min_start_goal_distance_m", "start and goal cannot be that far apart in this map");
+        if free_side <= 0.0 || self.min_start_goal_distance_m > free_side * std::f64::consts::SQRT_2
+        {
+            return bad(
+                "min_start_goal_distance_m",
+                "start and goal cannot be that far apart in this map",
+            );
         }
         if !(self.feasibility_resolution_m.is_finite()
             && self.feasibility_resolution_m > 0.0
             && self.feasibility_resolution_m <= 0.25 * self.size_m)
         {
-            return bad("feasibility_resolution_m", "must be positive and at most a quarter of the map");
+            return bad(
+                "feasibility_resolution_m",
+                "must be positive and at most a quarter of the map",
+            );
         }
         if self.max_attempts == 0 {
             return bad("max_attempts", "must be at least 1");
@@ -230,8 +267,17 @@ pub struct Obstacle {
 impl Obstacle {
     /// A static obstacle.
     pub fn new(shape: Arc<Shape>, pose: Pose) -> Self {
-        let placed = shape.parts().iter().map(|part| PlacedPart::new(part, &pose)).collect();
-        Self { shape, pose, walk: None, placed }
+        let placed = shape
+            .parts()
+            .iter()
+            .map(|part| PlacedPart::new(part, &pose))
+            .collect();
+        Self {
+            shape,
+            pose,
+            walk: None,
+            placed,
+        }
     }
 
     /// The outline.
@@ -262,17 +308,25 @@ impl Obstacle {
     /// The world-frame disc that contains the shape.
     pub fn bound(&self) -> Disc {
         let t = self.pose.translation.vector;
-        Disc { x: t.x, y: t.y, r: self.shape.bounding_radius_m() }
+        Disc {
+            x: t.x,
+            y: t.y,
+            r: self.shape.bounding_radius_m(),
+        }
     }
 
     /// Euclidean distance from `p` to the obstacle, zero inside.
     pub fn distance_to_point(&self, p: &Point) -> f64 {
-        self.placed.iter().map(|part| part.distance_to(p)).fold(f64::MAX, f64::min)
+        self.placed
+            .iter()
+            .map(|part| part.distance_to(p))
+            .fold(f64::MAX, f64::min)
     }
 
     /// Whether `p` is within `radius_m` of the obstacle.
     pub fn is_within(&self, p: &Point, radius_m: f64) -> bool {
-        self.bound().distance_to(p) <= radius_m && self.placed.iter().any(|part| part.is_within(p, radius_m))
+        self.bound().distance_to(p) <= radius_m
+            && self.placed.iter().any(|part| part.is_within(p, radius_m))
     }
 
     pub(crate) fn placed(&self) -> &[PlacedPart] {
@@ -289,7 +343,10 @@ impl Obstacle {
     fn parry_pose(&self, index: usize) -> ParryPose {
         let (offset, _) = &self.shape.parry_parts()[index];
         let t = self.pose.translation.vector;
-        ParryPose::new(glam_vec(Point::new(t.x, t.y)), self.pose.rotation.angle() as f32) * *offset
+        ParryPose::new(
+            glam_vec(Point::new(t.x, t.y)),
+            self.pose.rotation.angle() as f32,
+        ) * *offset
     }
 
     /// Whether this obstacle overlaps `other` (exact, parry2d, after disc prefilters).
@@ -339,7 +396,10 @@ impl Bounds {
 
     /// Whether the point lies inside the walls, at least `margin_m` from every wall.
     pub fn contains(&self, p: &Point, margin_m: f64) -> bool {
-        p.x >= margin_m && p.y >= margin_m && p.x <= self.size_m - margin_m && p.y <= self.size_m - margin_m
+        p.x >= margin_m
+            && p.y >= margin_m
+            && p.x <= self.size_m - margin_m
+            && p.y <= self.size_m - margin_m
     }
 
     /// Distance from an interior point to the nearest wall (negative outside).
@@ -406,7 +466,9 @@ impl World {
         config.validate()?;
         let mut layout_rng = stream(seed, Stream::Map);
         let mut motion_rng = stream(seed, Stream::ObstacleMotion);
-        let bounds = Bounds { size_m: config.size_m };
+        let bounds = Bounds {
+            size_m: config.size_m,
+        };
         let mut planner = AStar::default();
         let mut grid = OccupancyGrid::new(config.size_m, config.feasibility_resolution_m);
         for _ in 0..config.max_attempts {
@@ -416,20 +478,39 @@ impl World {
             grid.clear();
             grid.mark_walls(config.robot_radius_m + config.feasibility_margin_m);
             for obstacle in &obstacles {
-                grid.stamp(obstacle, config.robot_radius_m + config.feasibility_margin_m);
+                grid.stamp(
+                    obstacle,
+                    config.robot_radius_m + config.feasibility_margin_m,
+                );
             }
             if !planner.reachable(&grid, &Point::from(start.translation.vector), &goal) {
                 continue;
             }
-            let Some(dynamic) = dynamic_obstacles(config, &bounds, &start, &obstacles, &mut layout_rng, &mut motion_rng)
-            else {
+            let Some(dynamic) = dynamic_obstacles(
+                config,
+                &bounds,
+                &start,
+                &obstacles,
+                &mut layout_rng,
+                &mut motion_rng,
+            ) else {
                 continue;
             };
             let mut obstacles = obstacles;
             obstacles.extend(dynamic);
-            return Ok(Self { config: config.clone(), bounds, start, goal, obstacles, motion_rng, time_s: 0.0 });
+            return Ok(Self {
+                config: config.clone(),
+                bounds,
+                start,
+                goal,
+                obstacles,
+                motion_rng,
+                time_s: 0.0,
+            });
         }
-        Err(WorldError::NoFeasibleLayout { attempts: config.max_attempts })
+        Err(WorldError::NoFeasibleLayout {
+            attempts: config.max_attempts,
+        })
     }
 
     /// Builds a world from explicit parts (tests, hand-made scenarios). Obstacles given with a
@@ -449,7 +530,9 @@ impl World {
             })
             .collect();
         Self {
-            bounds: Bounds { size_m: config.size_m },
+            bounds: Bounds {
+                size_m: config.size_m,
+            },
             config,
             start,
             goal,
@@ -531,7 +614,11 @@ impl World {
         let previous = obstacle.pose;
         obstacle.set_pose(next);
         let blocked = !self.bounds.contains_obstacle(&self.obstacles[index])
-            || self.obstacles.iter().filter(|o| o.walk.is_none()).any(|o| o.intersects(&self.obstacles[index]));
+            || self
+                .obstacles
+                .iter()
+                .filter(|o| o.walk.is_none())
+                .any(|o| o.intersects(&self.obstacles[index]));
         let obstacle = &mut self.obstacles[index];
         if blocked {
             // Blocked moves are rare; re-placing the old pose is cheaper than keeping a copy every step.
@@ -555,7 +642,12 @@ impl World {
             obstacle.bound().overlaps(&bound)
                 && obstacle.placed.iter().enumerate().any(|(i, part)| {
                     part.bound().overlaps(&bound)
-                        && parry_intersects(&fp_pose, fp_shape, &obstacle.parry_pose(i), &obstacle.shape.parry_parts()[i].1)
+                        && parry_intersects(
+                            &fp_pose,
+                            fp_shape,
+                            &obstacle.parry_pose(i),
+                            &obstacle.shape.parry_parts()[i].1,
+                        )
                 })
         })
     }
@@ -563,7 +655,11 @@ impl World {
     /// Distance from the footprint at `base` to the nearest wall or obstacle, metres; zero when touching.
     pub fn clearance_m(&self, footprint: &Footprint, base: &Pose) -> f64 {
         let (points, radius_m) = footprint.wall_reach(base);
-        let mut best = points.iter().map(|p| self.bounds.wall_distance(p) - radius_m).fold(f64::MAX, f64::min).max(0.0);
+        let mut best = points
+            .iter()
+            .map(|p| self.bounds.wall_distance(p) - radius_m)
+            .fold(f64::MAX, f64::min)
+            .max(0.0);
         let bound = footprint.bound(base);
         let center = Point::new(bound.x, bound.y);
         let (fp_pose, fp_shape) = footprint.parry(base);
@@ -576,15 +672,19 @@ impl World {
                     continue;
                 }
                 let (_, shape) = &obstacle.shape.parry_parts()[i];
-                let d = query::distance(&fp_pose, fp_shape.as_ref(), &obstacle.parry_pose(i), shape.as_ref())
-                    .map(|d| f64::from(d.distance))
-                    .expect("parry2d supports distances between balls, cuboids and convex polygons");
+                let d = query::distance(
+                    &fp_pose,
+                    fp_shape.as_ref(),
+                    &obstacle.parry_pose(i),
+                    shape.as_ref(),
+                )
+                .map(|d| f64::from(d.distance))
+                .expect("parry2d supports distances between balls, cuboids and convex polygons");
                 best = best.min(d);
             }
         }
         best
     }
-
 }
 
 /// The dynamic obstacles of one attempt, or `None` when one of them finds no valid starting pose.
@@ -605,14 +705,21 @@ fn dynamic_obstacles(
         let mut obstacle = (0..100).find_map(|_| {
             let x = uniform(layout_rng, reach, config.size_m - reach);
             let y = uniform(layout_rng, reach, config.size_m - reach);
-            let candidate = Obstacle::new(Arc::clone(&shape), pose(x, y, layout_rng.random_range(0.0..TAU)));
+            let candidate = Obstacle::new(
+                Arc::clone(&shape),
+                pose(x, y, layout_rng.random_range(0.0..TAU)),
+            );
             let ok = bounds.contains_obstacle(&candidate)
                 && !candidate.is_within(&start, keep_out_m)
                 && !statics.iter().any(|o| o.intersects(&candidate));
             ok.then_some(candidate)
         })?;
-        let mut walk =
-            RandomWalk { heading_rad: rng_heading(motion_rng), speed_mps: 0.0, turn_rate_rps: 0.0, segment_left_s: 0.0 };
+        let mut walk = RandomWalk {
+            heading_rad: rng_heading(motion_rng),
+            speed_mps: 0.0,
+            turn_rate_rps: 0.0,
+            segment_left_s: 0.0,
+        };
         redraw(&mut walk, config, motion_rng);
         obstacle.walk = Some(walk);
         dynamic.push(obstacle);
@@ -621,24 +728,45 @@ fn dynamic_obstacles(
 }
 
 /// Start, goal and static obstacles of one attempt, or `None` when its rules could not be met.
-fn layout(config: &WorldConfig, bounds: &Bounds, rng: &mut ChaCha8Rng) -> Option<(Pose, Point, Vec<Obstacle>)> {
+fn layout(
+    config: &WorldConfig,
+    bounds: &Bounds,
+    rng: &mut ChaCha8Rng,
+) -> Option<(Pose, Point, Vec<Obstacle>)> {
     let margin = config.robot_radius_m + config.wall_clearance_m;
     let sample = |rng: &mut ChaCha8Rng| {
-        Point::new(uniform(rng, margin, config.size_m - margin), uniform(rng, margin, config.size_m - margin))
+        Point::new(
+            uniform(rng, margin, config.size_m - margin),
+            uniform(rng, margin, config.size_m - margin),
+        )
     };
     let start = sample(rng);
-    let goal = (0..100).map(|_| sample(rng)).find(|g| (g - start).norm() >= config.min_start_goal_distance_m)?;
+    let goal = (0..100)
+        .map(|_| sample(rng))
+        .find(|g| (g - start).norm() >= config.min_start_goal_distance_m)?;
     let bearing = (goal.y - start.y).atan2(goal.x - start.x);
     let spread = config.start_heading_spread_rad;
-    let yaw = normalize_yaw(bearing + if spread > 0.0 { rng.random_range(-spread..=spread) } else { 0.0 });
+    let yaw = normalize_yaw(
+        bearing
+            + if spread > 0.0 {
+                rng.random_range(-spread..=spread)
+            } else {
+                0.0
+            },
+    );
     let keep_out_m = config.robot_radius_m + config.static_clearance_m;
     let mut obstacles = Vec::with_capacity(config.static_obstacles + config.dynamic_obstacles);
     for _ in 0..config.static_obstacles {
         let shape = Arc::new(random_shape(config, rng));
         let obstacle = (0..50).find_map(|_| {
-            let p = pose(uniform(rng, 0.0, bounds.size_m), uniform(rng, 0.0, bounds.size_m), rng.random_range(0.0..TAU));
+            let p = pose(
+                uniform(rng, 0.0, bounds.size_m),
+                uniform(rng, 0.0, bounds.size_m),
+                rng.random_range(0.0..TAU),
+            );
             let candidate = Obstacle::new(Arc::clone(&shape), p);
-            (!candidate.is_within(&start, keep_out_m) && !candidate.is_within(&goal, keep_out_m)).then_some(candidate)
+            (!candidate.is_within(&start, keep_out_m) && !candidate.is_within(&goal, keep_out_m))
+                .then_some(candidate)
         })?;
         obstacles.push(obstacle);
     }
@@ -675,5 +803,9 @@ fn rng_heading(rng: &mut impl Rng) -> f64 {
 
 /// `U(lo, hi)`, or `lo` for an empty range.
 fn uniform(rng: &mut impl Rng, lo: f64, hi: f64) -> f64 {
-    if hi > lo { rng.random_range(lo..hi) } else { lo }
+    if hi > lo {
+        rng.random_range(lo..hi)
+    } else {
+        lo
+    }
 }

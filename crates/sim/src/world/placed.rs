@@ -46,18 +46,37 @@ pub(crate) struct HalfPlane {
 #[derive(Debug, Clone, PartialEq)]
 pub(crate) enum PlacedPart {
     Circle(Disc),
-    Polygon { bound: Disc, vertices: Vec<Point>, planes: Vec<HalfPlane> },
+    Polygon {
+        bound: Disc,
+        vertices: Vec<Point>,
+        planes: Vec<HalfPlane>,
+    },
 }
 
 impl PlacedPart {
     /// The part `part` of a body at `pose`.
     pub(crate) fn new(part: &Part, pose: &Pose) -> Self {
         let mut placed = match part {
-            Part::Circle { .. } => Self::Circle(Disc { x: 0.0, y: 0.0, r: 0.0 }),
+            Part::Circle { .. } => Self::Circle(Disc {
+                x: 0.0,
+                y: 0.0,
+                r: 0.0,
+            }),
             Part::Polygon { vertices } => Self::Polygon {
-                bound: Disc { x: 0.0, y: 0.0, r: 0.0 },
+                bound: Disc {
+                    x: 0.0,
+                    y: 0.0,
+                    r: 0.0,
+                },
                 vertices: vertices.clone(),
-                planes: vec![HalfPlane { nx: 0.0, ny: 0.0, offset: 0.0 }; vertices.len()],
+                planes: vec![
+                    HalfPlane {
+                        nx: 0.0,
+                        ny: 0.0,
+                        offset: 0.0
+                    };
+                    vertices.len()
+                ],
             },
         };
         placed.update(part, pose);
@@ -69,9 +88,20 @@ impl PlacedPart {
         match (self, part) {
             (Self::Circle(disc), Part::Circle { center, radius_m }) => {
                 let c = pose * center;
-                *disc = Disc { x: c.x, y: c.y, r: *radius_m };
+                *disc = Disc {
+                    x: c.x,
+                    y: c.y,
+                    r: *radius_m,
+                };
             }
-            (Self::Polygon { bound, vertices, planes }, Part::Polygon { vertices: body }) => {
+            (
+                Self::Polygon {
+                    bound,
+                    vertices,
+                    planes,
+                },
+                Part::Polygon { vertices: body },
+            ) => {
                 for (world, local) in vertices.iter_mut().zip(body) {
                     *world = pose * local;
                 }
@@ -83,12 +113,19 @@ impl PlacedPart {
                     let length = ex.hypot(ey);
                     // Counter-clockwise vertices: the outward normal is the edge turned clockwise.
                     let (nx, ny) = (ey / length, -ex / length);
-                    *plane = HalfPlane { nx, ny, offset: nx * a.x + ny * a.y };
+                    *plane = HalfPlane {
+                        nx,
+                        ny,
+                        offset: nx * a.x + ny * a.y,
+                    };
                     cx += a.x;
                     cy += a.y;
                 }
                 let (cx, cy) = (cx / n as f64, cy / n as f64);
-                let r = vertices.iter().map(|v| (v.x - cx).hypot(v.y - cy)).fold(0.0, f64::max);
+                let r = vertices
+                    .iter()
+                    .map(|v| (v.x - cx).hypot(v.y - cy))
+                    .fold(0.0, f64::max);
                 *bound = Disc { x: cx, y: cy, r };
             }
             _ => unreachable!("a placed part is always updated from the part it was made from"),
@@ -157,13 +194,20 @@ impl PlacedPart {
     pub(crate) fn distance_to(&self, p: &Point) -> f64 {
         match self {
             Self::Circle(disc) => disc.distance_to(p),
-            Self::Polygon { vertices, planes, .. } => {
-                let outside = planes.iter().map(|h| h.nx * p.x + h.ny * p.y - h.offset).fold(f64::MIN, f64::max);
+            Self::Polygon {
+                vertices, planes, ..
+            } => {
+                let outside = planes
+                    .iter()
+                    .map(|h| h.nx * p.x + h.ny * p.y - h.offset)
+                    .fold(f64::MIN, f64::max);
                 if outside <= 0.0 {
                     return 0.0;
                 }
                 let n = vertices.len();
-                (0..n).map(|i| segment_distance(p, &vertices[i], &vertices[(i + 1) % n])).fold(f64::MAX, f64::min)
+                (0..n)
+                    .map(|i| segment_distance(p, &vertices[i], &vertices[(i + 1) % n]))
+                    .fold(f64::MAX, f64::min)
             }
         }
     }
@@ -172,7 +216,10 @@ impl PlacedPart {
     pub(crate) fn is_within(&self, p: &Point, radius_m: f64) -> bool {
         if let Self::Polygon { planes, .. } = self {
             // The signed distance is at least the largest half-plane excess.
-            if planes.iter().any(|h| h.nx * p.x + h.ny * p.y - h.offset > radius_m) {
+            if planes
+                .iter()
+                .any(|h| h.nx * p.x + h.ny * p.y - h.offset > radius_m)
+            {
                 return false;
             }
         }
@@ -185,7 +232,11 @@ pub(crate) fn segment_distance(p: &Point, a: &Point, b: &Point) -> f64 {
     let (ex, ey) = (b.x - a.x, b.y - a.y);
     let (px, py) = (p.x - a.x, p.y - a.y);
     let length2 = ex * ex + ey * ey;
-    let t = if length2 > 0.0 { ((px * ex + py * ey) / length2).clamp(0.0, 1.0) } else { 0.0 };
+    let t = if length2 > 0.0 {
+        ((px * ex + py * ey) / length2).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
     (px - t * ex).hypot(py - t * ey)
 }
 
@@ -197,26 +248,60 @@ mod tests {
     use asyncshield_core::math::pose;
 
     fn unit_box_at(x: f64, y: f64) -> PlacedPart {
-        PlacedPart::new(&Part::Polygon { vertices: rectangle(-0.5, 0.5, -0.5, 0.5) }, &pose(x, y, 0.0))
+        PlacedPart::new(
+            &Part::Polygon {
+                vertices: rectangle(-0.5, 0.5, -0.5, 0.5),
+            },
+            &pose(x, y, 0.0),
+        )
     }
 
     #[test]
     fn ray_enters_box_and_circle_where_expected() {
         let square = unit_box_at(3.0, 0.0);
-        assert_relative_eq!(square.ray_entry(0.0, 0.0, 1.0, 0.0, 10.0).unwrap(), 2.5, epsilon = 1e-12);
+        assert_relative_eq!(
+            square.ray_entry(0.0, 0.0, 1.0, 0.0, 10.0).unwrap(),
+            2.5,
+            epsilon = 1e-12
+        );
         assert!(square.ray_entry(0.0, 0.0, -1.0, 0.0, 10.0).is_none());
-        assert!(square.ray_entry(0.0, 0.0, 1.0, 0.0, 2.0).is_none(), "farther than best");
-        assert_eq!(square.ray_entry(3.0, 0.0, 0.0, 1.0, 10.0), Some(0.0), "inside");
-        let circle = PlacedPart::new(&Part::Circle { center: Point::new(1.0, 0.0), radius_m: 1.0 }, &pose(3.0, 0.0, 0.0));
-        assert_relative_eq!(circle.ray_entry(0.0, 0.0, 1.0, 0.0, 10.0).unwrap(), 3.0, epsilon = 1e-12);
+        assert!(
+            square.ray_entry(0.0, 0.0, 1.0, 0.0, 2.0).is_none(),
+            "farther than best"
+        );
+        assert_eq!(
+            square.ray_entry(3.0, 0.0, 0.0, 1.0, 10.0),
+            Some(0.0),
+            "inside"
+        );
+        let circle = PlacedPart::new(
+            &Part::Circle {
+                center: Point::new(1.0, 0.0),
+                radius_m: 1.0,
+            },
+            &pose(3.0, 0.0, 0.0),
+        );
+        assert_relative_eq!(
+            circle.ray_entry(0.0, 0.0, 1.0, 0.0, 10.0).unwrap(),
+            3.0,
+            epsilon = 1e-12
+        );
         let diagonal = std::f64::consts::FRAC_1_SQRT_2;
-        assert!(circle.ray_entry(0.0, 0.0, diagonal, diagonal, 10.0).is_none());
+        assert!(
+            circle
+                .ray_entry(0.0, 0.0, diagonal, diagonal, 10.0)
+                .is_none()
+        );
     }
 
     #[test]
     fn point_distance_to_a_rotated_box() {
-        let square =
-            PlacedPart::new(&Part::Polygon { vertices: rectangle(-0.5, 0.5, -0.5, 0.5) }, &pose(0.0, 0.0, 0.3));
+        let square = PlacedPart::new(
+            &Part::Polygon {
+                vertices: rectangle(-0.5, 0.5, -0.5, 0.5),
+            },
+            &pose(0.0, 0.0, 0.3),
+        );
         assert_eq!(square.distance_to(&Point::new(0.1, 0.1)), 0.0);
         // A corner of the rotated box, moved outward along its diagonal by 1 m.
         let corner = pose(0.0, 0.0, 0.3) * Point::new(0.5, 0.5);

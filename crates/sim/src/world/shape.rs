@@ -56,7 +56,9 @@ impl Part {
     fn reach_m(&self) -> f64 {
         match self {
             Self::Circle { center, radius_m } => center.coords.norm() + radius_m,
-            Self::Polygon { vertices } => vertices.iter().map(|v| v.coords.norm()).fold(0.0, f64::max),
+            Self::Polygon { vertices } => {
+                vertices.iter().map(|v| v.coords.norm()).fold(0.0, f64::max)
+            }
         }
     }
 
@@ -68,7 +70,10 @@ impl Part {
                 SharedShape::ball(*radius_m as f32),
             ),
             Self::Polygon { vertices } => {
-                let points = vertices.iter().map(|v| ParryVector::new(v.x as f32, v.y as f32)).collect();
+                let points = vertices
+                    .iter()
+                    .map(|v| ParryVector::new(v.x as f32, v.y as f32))
+                    .collect();
                 let polygon = SharedShape::convex_polyline_unmodified(points)
                     .expect("parts are validated convex polygons with at least three vertices");
                 (ParryPose::IDENTITY, polygon)
@@ -106,7 +111,9 @@ pub enum ShapeError {
     #[error("shape geometry must be finite with positive sizes")]
     InvalidSize,
     /// A polygon part has fewer than three vertices, is not convex, or is not counter-clockwise.
-    #[error("polygon part {index} is not a counter-clockwise convex polygon with at least 3 vertices")]
+    #[error(
+        "polygon part {index} is not a counter-clockwise convex polygon with at least 3 vertices"
+    )]
     NotConvex {
         /// Index of the offending part.
         index: usize,
@@ -131,12 +138,19 @@ impl Shape {
         for (index, part) in parts.iter().enumerate() {
             match part {
                 Part::Circle { center, radius_m } => {
-                    if !(center.x.is_finite() && center.y.is_finite() && radius_m.is_finite() && *radius_m > 0.0) {
+                    if !(center.x.is_finite()
+                        && center.y.is_finite()
+                        && radius_m.is_finite()
+                        && *radius_m > 0.0)
+                    {
                         return Err(ShapeError::InvalidSize);
                     }
                 }
                 Part::Polygon { vertices } => {
-                    if vertices.iter().any(|v| !(v.x.is_finite() && v.y.is_finite())) {
+                    if vertices
+                        .iter()
+                        .any(|v| !(v.x.is_finite() && v.y.is_finite()))
+                    {
                         return Err(ShapeError::InvalidSize);
                     }
                     if !is_ccw_convex(vertices) {
@@ -148,7 +162,13 @@ impl Shape {
         let area_m2 = parts.iter().map(Part::area_m2).sum();
         let bounding_radius_m = parts.iter().map(Part::reach_m).fold(0.0, f64::max);
         let parry = parts.iter().map(Part::to_parry).collect();
-        Ok(Self { kind, parts, area_m2, bounding_radius_m, parry })
+        Ok(Self {
+            kind,
+            parts,
+            area_m2,
+            bounding_radius_m,
+            parry,
+        })
     }
 
     /// A cylinder of the given radius centred on the body origin.
@@ -156,7 +176,13 @@ impl Shape {
     /// # Errors
     /// [`ShapeError::InvalidSize`] when the radius is not positive and finite.
     pub fn cylinder(radius_m: f64) -> Result<Self, ShapeError> {
-        Self::new(ShapeKind::Cylinder, vec![Part::Circle { center: Point::origin(), radius_m }])
+        Self::new(
+            ShapeKind::Cylinder,
+            vec![Part::Circle {
+                center: Point::origin(),
+                radius_m,
+            }],
+        )
     }
 
     /// An axis-aligned box of the given size centred on the body origin.
@@ -167,7 +193,12 @@ impl Shape {
         if !(length_m.is_finite() && width_m.is_finite() && length_m > 0.0 && width_m > 0.0) {
             return Err(ShapeError::InvalidSize);
         }
-        let vertices = rectangle(-0.5 * length_m, 0.5 * length_m, -0.5 * width_m, 0.5 * width_m);
+        let vertices = rectangle(
+            -0.5 * length_m,
+            0.5 * length_m,
+            -0.5 * width_m,
+            0.5 * width_m,
+        );
         Self::new(ShapeKind::ConvexPolygon, vec![Part::Polygon { vertices }])
     }
 
@@ -176,10 +207,18 @@ impl Shape {
     /// # Panics
     /// When `equivalent_radius_m` is not positive and finite (callers validate their configuration).
     pub fn random(kind: ShapeKind, equivalent_radius_m: f64, rng: &mut impl Rng) -> Self {
-        assert!(equivalent_radius_m.is_finite() && equivalent_radius_m > 0.0, "radius must be positive");
+        assert!(
+            equivalent_radius_m.is_finite() && equivalent_radius_m > 0.0,
+            "radius must be positive"
+        );
         let parts = match kind {
-            ShapeKind::Cylinder => vec![Part::Circle { center: Point::origin(), radius_m: equivalent_radius_m }],
-            ShapeKind::ConvexPolygon => vec![Part::Polygon { vertices: random_convex_polygon(rng) }],
+            ShapeKind::Cylinder => vec![Part::Circle {
+                center: Point::origin(),
+                radius_m: equivalent_radius_m,
+            }],
+            ShapeKind::ConvexPolygon => vec![Part::Polygon {
+                vertices: random_convex_polygon(rng),
+            }],
             ShapeKind::Irregular => {
                 if rng.random_bool(0.5) {
                     random_star(rng)
@@ -225,7 +264,12 @@ impl Shape {
 
 /// Counter-clockwise rectangle `[x0, x1] × [y0, y1]`.
 pub(crate) fn rectangle(x0: f64, x1: f64, y0: f64, y1: f64) -> Vec<Point> {
-    vec![Point::new(x0, y0), Point::new(x1, y0), Point::new(x1, y1), Point::new(x0, y1)]
+    vec![
+        Point::new(x0, y0),
+        Point::new(x1, y0),
+        Point::new(x1, y1),
+        Point::new(x0, y1),
+    ]
 }
 
 fn cross(o: &Point, a: &Point, b: &Point) -> f64 {
@@ -234,12 +278,16 @@ fn cross(o: &Point, a: &Point, b: &Point) -> f64 {
 
 fn is_ccw_convex(vertices: &[Point]) -> bool {
     let n = vertices.len();
-    n >= 3 && (0..n).all(|i| cross(&vertices[i], &vertices[(i + 1) % n], &vertices[(i + 2) % n]) > 1e-12)
+    n >= 3
+        && (0..n)
+            .all(|i| cross(&vertices[i], &vertices[(i + 1) % n], &vertices[(i + 2) % n]) > 1e-12)
 }
 
 fn polygon_area(vertices: &[Point]) -> f64 {
     let n = vertices.len();
-    0.5 * (0..n).map(|i| vertices[i].coords.perp(&vertices[(i + 1) % n].coords)).sum::<f64>()
+    0.5 * (0..n)
+        .map(|i| vertices[i].coords.perp(&vertices[(i + 1) % n].coords))
+        .sum::<f64>()
 }
 
 /// Area-weighted centroid of the parts.
@@ -273,12 +321,16 @@ fn normalise(parts: Vec<Part>, radius_m: f64) -> Vec<Part> {
     parts
         .into_iter()
         .map(|part| match part {
-            Part::Circle { center, radius_m } => {
-                Part::Circle { center: Point::from((center.coords - c) * scale), radius_m: radius_m * scale }
-            }
-            Part::Polygon { vertices } => {
-                Part::Polygon { vertices: vertices.iter().map(|v| Point::from((v.coords - c) * scale)).collect() }
-            }
+            Part::Circle { center, radius_m } => Part::Circle {
+                center: Point::from((center.coords - c) * scale),
+                radius_m: radius_m * scale,
+            },
+            Part::Polygon { vertices } => Part::Polygon {
+                vertices: vertices
+                    .iter()
+                    .map(|v| Point::from((v.coords - c) * scale))
+                    .collect(),
+            },
         })
         .collect()
 }
@@ -290,7 +342,9 @@ fn convex_hull(mut points: Vec<Point>) -> Vec<Point> {
     for pass in 0..2 {
         let start = hull.len();
         for p in &points {
-            while hull.len() >= start + 2 && cross(&hull[hull.len() - 2], &hull[hull.len() - 1], p) <= 1e-12 {
+            while hull.len() >= start + 2
+                && cross(&hull[hull.len() - 2], &hull[hull.len() - 1], p) <= 1e-12
+            {
                 hull.pop();
             }
             hull.push(*p);
@@ -368,10 +422,17 @@ fn random_bars(rng: &mut impl Rng) -> Vec<Part> {
     let stem = rng.random_range(0.8..1.8);
     let thick = rng.random_range(0.3..0.6);
     // An L hangs its leg under one end of the bar, a T under its middle.
-    let (bar_x0, leg_x0) = if rng.random_bool(0.5) { (0.0, 0.0) } else { (-0.5 * long, -0.5 * thick) };
+    let (bar_x0, leg_x0) = if rng.random_bool(0.5) {
+        (0.0, 0.0)
+    } else {
+        (-0.5 * long, -0.5 * thick)
+    };
     let bar = rectangle(bar_x0, bar_x0 + long, 0.0, thick);
     let leg = rectangle(leg_x0, leg_x0 + thick, -stem, 0.0);
-    vec![Part::Polygon { vertices: bar }, Part::Polygon { vertices: leg }]
+    vec![
+        Part::Polygon { vertices: bar },
+        Part::Polygon { vertices: leg },
+    ]
 }
 
 #[cfg(test)]
@@ -383,12 +444,19 @@ mod tests {
     #[test]
     fn random_shapes_have_the_requested_equivalent_radius_and_convex_parts() {
         let mut rng = stream(3, Stream::Map);
-        for kind in [ShapeKind::Cylinder, ShapeKind::ConvexPolygon, ShapeKind::Irregular] {
+        for kind in [
+            ShapeKind::Cylinder,
+            ShapeKind::ConvexPolygon,
+            ShapeKind::Irregular,
+        ] {
             for _ in 0..200 {
                 let r = rng.random_range(0.2..2.0);
                 let shape = Shape::random(kind, r, &mut rng);
                 assert_relative_eq!(shape.equivalent_radius_m(), r, max_relative = 1e-9);
-                assert!(shape.bounding_radius_m() >= r - 1e-9, "a disc is the most compact shape");
+                assert!(
+                    shape.bounding_radius_m() >= r - 1e-9,
+                    "a disc is the most compact shape"
+                );
                 assert_relative_eq!(centroid(shape.parts()).coords.norm(), 0.0, epsilon = 1e-9);
                 for part in shape.parts() {
                     if let Part::Polygon { vertices } = part {
@@ -418,7 +486,10 @@ mod tests {
                 non_convex += 1;
             }
         }
-        assert!(non_convex >= 90, "only {non_convex}/100 irregular shapes are non-convex");
+        assert!(
+            non_convex >= 90,
+            "only {non_convex}/100 irregular shapes are non-convex"
+        );
     }
 
     #[test]
@@ -433,18 +504,37 @@ mod tests {
         let parts = convex_fans(&rim);
         let area: f64 = parts.iter().map(Part::area_m2).sum();
         assert_relative_eq!(area, polygon_area(&rim), max_relative = 1e-12);
-        assert!(parts.len() < rim.len(), "fans are merged, not one triangle per edge");
+        assert!(
+            parts.len() < rim.len(),
+            "fans are merged, not one triangle per edge"
+        );
     }
 
     #[test]
     fn bad_geometry_is_refused() {
         assert_eq!(Shape::cylinder(-1.0).unwrap_err(), ShapeError::InvalidSize);
-        assert_eq!(Shape::cylinder(f64::NAN).unwrap_err(), ShapeError::InvalidSize);
-        let clockwise = vec![Point::new(0.0, 0.0), Point::new(0.0, 1.0), Point::new(1.0, 0.0)];
         assert_eq!(
-            Shape::new(ShapeKind::ConvexPolygon, vec![Part::Polygon { vertices: clockwise }]).unwrap_err(),
+            Shape::cylinder(f64::NAN).unwrap_err(),
+            ShapeError::InvalidSize
+        );
+        let clockwise = vec![
+            Point::new(0.0, 0.0),
+            Point::new(0.0, 1.0),
+            Point::new(1.0, 0.0),
+        ];
+        assert_eq!(
+            Shape::new(
+                ShapeKind::ConvexPolygon,
+                vec![Part::Polygon {
+                    vertices: clockwise
+                }]
+            )
+            .unwrap_err(),
             ShapeError::NotConvex { index: 0 }
         );
-        assert_eq!(Shape::new(ShapeKind::Irregular, vec![]).unwrap_err(), ShapeError::Empty);
+        assert_eq!(
+            Shape::new(ShapeKind::Irregular, vec![]).unwrap_err(),
+            ShapeError::Empty
+        );
     }
 }

@@ -1,0 +1,122 @@
+//! The simulator's world hot paths: one 144-beam LiDAR scan (target ≤ 10 µs), and what a reset and a
+//! step cost the environment (world generation with its A* feasibility check, obstacle motion).
+//!
+//! Run: `cargo bench --bench sim_lidar`. Every measurement cycles through 64 generated worlds and
+//! random collision-free poses, so no single lucky layout sets the number.
+
+use asyncshield::core::math::{Point, Pose, pose};
+use asyncshield::sim::footprint::Footprint;
+use asyncshield::sim::grid::{AStar, OccupancyGrid};
+use asyncshield::sim::lidar::{Lidar, LidarConfig};
+use asyncshield::sim::rng::{Stream, stream};
+use asyncshield::sim::world::{World, WorldConfig};
+use criterion::{Criterion, criterion_group, criterion_main};
+use rand::RngExt;
+use std::hint::black_box;
+
+/// 64 worlds, each with a collision-free robot pose.
+fn scenes(config: &WorldConfig) -> Vec<(World, Pose)> {
+    let mut rng = stream(0, Stream::Method);
+    let robot = Footprint::circle(config.robot_radius_m).unwrap();
+    (0..64)
+        .map(|seed| {
+            let world = World::generate(config, seed).unwrap();
+            let base = loop {
+                let p = pose(
+                    rng.random_range(0.5..9.5),
+                    rng.random_range(0.5..9.5),
+                    rng.random_range(-3.1..3.1),
+                );
+                if !world.footprint_collides(&robot, &p) {
+                    break p;
+                }
+            };
+            (world, base)
+        })
+        .collect()
+}
+
+fn lidar(c: &mut Criterion) {
+    let mut group = c.benchmark_group("lidar_scan_144");
+    for (name, config) in [
+        ("paper_train_12_obstacles", WorldConfig::paper_train()),
+        ("paper_eval_11_obstacles", WorldConfig::paper_eval()),
+    ] {
+        let scenes = scenes(&config);
+        for (label, lidar_config) in [
+            ("noisy", LidarConfig::default()),
+            (
+                "exact",
+                LidarConfig {
+                    noise_std_m: 0.0,
+                    ..LidarConfig::default()
+                },
+            ),
+        ] {
+            let mut lidar = Lidar::new(lidar_config, 0).unwrap();
+            let mut ranges = vec![0.0f32; lidar.beams()];
+            let mut i = 0;
+            group.bench_function(format!("{name}/{label}"), |b| {
+                b.iter(|| {
+                    let (world, base) = &scenes[i % scenes.len()];
+                    i += 1;
+                    lidar.scan(world, base, &mut ranges);
+                    black_box(ranges[0])
+                })
+            });
+        }
+    }
+    group.finish();
+}
+
+fn world(c: &mut Criterion) {
+    let mut group = c.benchmark_group("world");
+    let config = WorldConfig::paper_train();
+    let mut seed = 0;
+    group.bench_function("generate/paper_train", |b| {
+        b.iter(|| {
+            seed += 1;
+            black_box(World::generate(&config, seed).unwrap())
+        })
+    });
+    let mut scenes = scenes(&config);
+    let mut i = 0;
+    group.bench_function("step_50ms/paper_train", |b| {
+        b.iter(|| {
+            let n = scenes.len();
+            let (world, _) = &mut scenes[i % n];
+            i += 1;
+            world.step(0.05);
+        })
+    });
+    let grids: Vec<(OccupancyGrid, Point, Point)> = scenes
+        .iter()
+        .map(|(w, _)| {
+            (
+                OccupancyGrid::rasterise_static(w, 0.3, 0.1),
+                Point::from(w.start().translation.vector),
+                w.goal(),
+            )
+        })
+        .collect();
+    group.bench_function("rasterise_static_0.1m/paper_train", |b| {
+        b.iter(|| {
+            let (world, _) = &scenes[i % scenes.len()];
+            i += 1;
+            black_box(OccupancyGrid::rasterise_static(world, 0.3, 0.1))
+        })
+    });
+    let mut astar = AStar::default();
+    let mut path = Vec::new();
+    group.bench_function("astar_start_to_goal_0.1m/paper_train", |b| {
+        b.iter(|| {
+            let (grid, start, goal) = &grids[i % grids.len()];
+            i += 1;
+            black_box(astar.plan(grid, start, goal, &mut path).is_ok())
+        })
+    });
+    group.finish();
+}
+
+criterion_group!(benches, lidar, world);
+criterion_main!(benches);
