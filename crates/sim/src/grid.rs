@@ -83,9 +83,9 @@ impl OccupancyGrid {
         for part in obstacle.placed() {
             let b = part.bound();
             let reach = b.r + inflation_m;
-            let (Some((x0, y0)), Some((x1, y1))) = (
-                self.clamped_cell(b.x - reach, b.y - reach),
-                self.clamped_cell(b.x + reach, b.y + reach),
+            let (Some((x0, x1)), Some((y0, y1))) = (
+                self.cell_span(b.x - reach, b.x + reach, self.width),
+                self.cell_span(b.y - reach, b.y + reach, self.height),
             ) else {
                 continue;
             };
@@ -149,14 +149,18 @@ impl OccupancyGrid {
         (0..=samples).all(|i| self.is_free_at(&(a + (b - a) * (i as f64 / samples as f64))))
     }
 
-    fn clamped_cell(&self, x: f64, y: f64) -> Option<(usize, usize)> {
-        let res = self.resolution_m();
-        let max = |n: usize| n as f64 - 1.0;
-        let (fx, fy) = ((x / res).floor(), (y / res).floor());
-        if fx > max(self.width) || fy > max(self.height) || !fx.is_finite() || !fy.is_finite() {
+    /// The cells overlapping `[lo, hi]` along an axis of `n` cells, clamped to the grid; `None` when the
+    /// interval misses the grid.
+    fn cell_span(&self, lo: f64, hi: f64, n: usize) -> Option<(usize, usize)> {
+        let (first, last) = (
+            (lo / self.resolution_m).floor(),
+            (hi / self.resolution_m).floor(),
+        );
+        let max = n as f64 - 1.0;
+        if !(first.is_finite() && last.is_finite()) || last < 0.0 || first > max {
             return None;
         }
-        Some((fx.max(0.0) as usize, fy.max(0.0) as usize))
+        Some((first.max(0.0) as usize, last.min(max) as usize))
     }
 }
 

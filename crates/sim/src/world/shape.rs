@@ -384,7 +384,12 @@ fn random_star(rng: &mut impl Rng) -> Vec<Part> {
     let rim: Vec<Point> = (0..n)
         .map(|i| {
             let angle = offset + TAU * (i as f64 + rng.random_range(-0.25..0.25)) / n as f64;
-            let radius = rng.random_range(0.4..1.0);
+            // Alternating outer and inner rim radii make the blob reliably non-convex.
+            let radius = if i % 2 == 0 {
+                rng.random_range(0.75..1.0)
+            } else {
+                rng.random_range(0.3..0.65)
+            };
             Point::new(radius * angle.cos(), radius * angle.sin())
         })
         .collect();
