@@ -9,8 +9,8 @@ use std::ops::Range;
 use asyncshield_core::intent::{IntentConfig, LOOKAHEAD_POINTS};
 use asyncshield_core::observation::{LIDAR_BINS, OBS_LEN, OBS_VERSION, ObservationConfig};
 use asyncshield_core::policy::{
-    META_LIDAR_BINS, META_LIDAR_MAX_RANGE_M, META_OBS_VERSION, META_SUBGOAL_MAX_M, META_TRAINED_RADIUS_M,
-    META_WAYPOINT_SPACING_M, META_WAYPOINTS,
+    META_LIDAR_BINS, META_LIDAR_MAX_RANGE_M, META_OBS_VERSION, META_SUBGOAL_MAX_M,
+    META_TRAINED_RADIUS_M, META_WAYPOINT_SPACING_M, META_WAYPOINTS,
 };
 use asyncshield_sim::env::{A2C2_DIM, VecEnv};
 use asyncshield_sim::scenario::Scenario;
@@ -165,8 +165,16 @@ impl Shard {
         );
         for (i, outcome) in self.env.last_outcomes().iter().enumerate() {
             out.episode_done[i] = outcome.is_some();
-            let (success, collision, ret, cost, steps) = outcome
-                .map_or((false, false, 0.0, 0.0, 0), |o| (o.success, o.collision, o.episode_return, o.episode_cost, o.steps));
+            let (success, collision, ret, cost, steps) =
+                outcome.map_or((false, false, 0.0, 0.0, 0), |o| {
+                    (
+                        o.success,
+                        o.collision,
+                        o.episode_return,
+                        o.episode_cost,
+                        o.steps,
+                    )
+                });
             out.success[i] = success;
             out.collision[i] = collision;
             out.episode_return[i] = ret as f32;
@@ -190,26 +198,44 @@ impl Batch {
     ///
     /// # Errors
     /// [`BatchError`] when the scenario cannot be loaded or a count is zero.
-    pub fn new(scenario: &str, num_envs: usize, threads: usize, a2c2: bool) -> Result<Self, BatchError> {
+    pub fn new(
+        scenario: &str,
+        num_envs: usize,
+        threads: usize,
+        a2c2: bool,
+    ) -> Result<Self, BatchError> {
         if num_envs == 0 || threads == 0 {
             return Err(BatchError::Invalid(format!(
                 "num_envs ({num_envs}) and threads ({threads}) must both be positive"
             )));
         }
-        let scenario_err = |e: &dyn std::fmt::Display| BatchError::Scenario { name: scenario.to_owned(), message: e.to_string() };
+        let scenario_err = |e: &dyn std::fmt::Display| BatchError::Scenario {
+            name: scenario.to_owned(),
+            message: e.to_string(),
+        };
         let loaded = Scenario::load(scenario).map_err(|e| scenario_err(&e))?;
         let threads = threads.min(num_envs);
         let mut shards = Vec::with_capacity(threads);
         for t in 0..threads {
             let worlds = (t * num_envs / threads)..((t + 1) * num_envs / threads);
-            let mut env = VecEnv::new_worlds(loaded.clone(), worlds.clone()).map_err(|e| scenario_err(&e))?;
+            let mut env =
+                VecEnv::new_worlds(loaded.clone(), worlds.clone()).map_err(|e| scenario_err(&e))?;
             if a2c2 {
                 env.enable_a2c2();
             }
-            shards.push(Shard { env, out: StepBuffers::zeroed(worlds.len()), worlds });
+            shards.push(Shard {
+                env,
+                out: StepBuffers::zeroed(worlds.len()),
+                worlds,
+            });
         }
         let trained_radius_m = shards[0].env.trained_radius_m();
-        Ok(Self { shards, num_envs, trained_radius_m, a2c2 })
+        Ok(Self {
+            shards,
+            num_envs,
+            trained_radius_m,
+            a2c2,
+        })
     }
 
     /// Number of worlds.
@@ -224,7 +250,10 @@ impl Batch {
         [
             (META_OBS_VERSION, OBS_VERSION.to_string()),
             (META_LIDAR_BINS, LIDAR_BINS.to_string()),
-            (META_LIDAR_MAX_RANGE_M, observation.lidar_max_range_m.to_string()),
+            (
+                META_LIDAR_MAX_RANGE_M,
+                observation.lidar_max_range_m.to_string(),
+            ),
             (META_WAYPOINTS, LOOKAHEAD_POINTS.to_string()),
             (META_WAYPOINT_SPACING_M, intent.spacing_m.to_string()),
             (META_SUBGOAL_MAX_M, SUBGOAL_MAX_M.to_string()),
@@ -241,7 +270,9 @@ impl Batch {
     /// [`BatchError::Invalid`] when the batch was built without `a2c2`.
     pub fn a2c2_state(&mut self) -> Result<A2c2State, BatchError> {
         if !self.a2c2 {
-            return Err(BatchError::Invalid("this VecEnv was built without a2c2=True".to_owned()));
+            return Err(BatchError::Invalid(
+                "this VecEnv was built without a2c2=True".to_owned(),
+            ));
         }
         let mut features = vec![0.0; self.num_envs * A2C2_DIM];
         let mut expert_subgoal = vec![0.0; self.num_envs * ACT_DIM];
@@ -252,8 +283,15 @@ impl Batch {
                 &mut expert_subgoal[w.start * ACT_DIM..w.end * ACT_DIM],
             );
         }
-        let base_subgoal = features.chunks_exact(A2C2_DIM).flat_map(|f| f[A2C2_BASE_SUBGOAL].iter().copied()).collect();
-        Ok(A2c2State { features, base_subgoal, expert_subgoal })
+        let base_subgoal = features
+            .chunks_exact(A2C2_DIM)
+            .flat_map(|f| f[A2C2_BASE_SUBGOAL].iter().copied())
+            .collect();
+        Ok(A2c2State {
+            features,
+            base_subgoal,
+            expert_subgoal,
+        })
     }
 
     /// Resets every world (world `i`'s episode seeds derive from `(seed, i)` whatever the thread count).
@@ -271,7 +309,11 @@ impl Batch {
     /// # Panics
     /// When `actions.len() != N·2` (the Python layer checks the shape first).
     pub fn step(&mut self, actions: &[f32]) -> StepBuffers {
-        assert_eq!(actions.len(), self.num_envs * ACT_DIM, "actions must hold N·2 floats");
+        assert_eq!(
+            actions.len(),
+            self.num_envs * ACT_DIM,
+            "actions must hold N·2 floats"
+        );
         if let [only] = self.shards.as_mut_slice() {
             only.step(actions);
         } else {
@@ -298,7 +340,9 @@ mod tests {
         batch.reset(seed);
         (0..steps)
             .map(|t| {
-                let actions: Vec<f32> = (0..4 * ACT_DIM).map(|i| ((i + t) as f32 * 0.37).sin()).collect();
+                let actions: Vec<f32> = (0..4 * ACT_DIM)
+                    .map(|i| ((i + t) as f32 * 0.37).sin())
+                    .collect();
                 batch.step(&actions)
             })
             .collect()
@@ -314,7 +358,12 @@ mod tests {
         let out = rollout(2, 3, 1).remove(0);
         assert_eq!(out.obs.len(), 4 * OBS_DIM);
         assert_eq!(out.final_obs.len(), 4 * OBS_DIM);
-        for len in [out.reward.len(), out.cost.len(), out.clearance_m.len(), out.episode_length.len()] {
+        for len in [
+            out.reward.len(),
+            out.cost.len(),
+            out.clearance_m.len(),
+            out.episode_length.len(),
+        ] {
             assert_eq!(len, 4);
         }
         assert!(out.obs.iter().all(|v| v.is_finite()));
@@ -324,16 +373,24 @@ mod tests {
     fn metadata_satisfies_the_core_loader() {
         let batch = Batch::new("paper-train", 1, 1, false).expect("preset loads");
         let meta = batch.metadata();
-        let parsed = asyncshield_core::policy::ModelMetadata::from_entries(meta.iter().map(|(k, v)| (k.as_str(), v.as_str())))
-            .expect("core accepts the metadata");
+        let parsed = asyncshield_core::policy::ModelMetadata::from_entries(
+            meta.iter().map(|(k, v)| (k.as_str(), v.as_str())),
+        )
+        .expect("core accepts the metadata");
         assert_eq!(parsed.subgoal_max_m, SUBGOAL_MAX_M);
         assert!(parsed.trained_radius_m > 0.0);
     }
 
     #[test]
     fn bad_arguments_are_errors() {
-        assert!(matches!(Batch::new("no-such-scenario", 1, 1, false), Err(BatchError::Scenario { .. })));
-        assert!(matches!(Batch::new("paper-train", 0, 1, false), Err(BatchError::Invalid(_))));
+        assert!(matches!(
+            Batch::new("no-such-scenario", 1, 1, false),
+            Err(BatchError::Scenario { .. })
+        ));
+        assert!(matches!(
+            Batch::new("paper-train", 0, 1, false),
+            Err(BatchError::Invalid(_))
+        ));
         let mut plain = Batch::new("paper-train", 1, 1, false).expect("preset loads");
         assert!(matches!(plain.a2c2_state(), Err(BatchError::Invalid(_))));
     }

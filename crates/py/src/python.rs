@@ -35,7 +35,9 @@ impl PyVecEnv {
     #[new]
     #[pyo3(signature = (scenario, num_envs, threads = 1, a2c2 = false))]
     fn new(scenario: &str, num_envs: usize, threads: usize, a2c2: bool) -> PyResult<Self> {
-        Ok(Self { batch: Batch::new(scenario, num_envs, threads, a2c2)? })
+        Ok(Self {
+            batch: Batch::new(scenario, num_envs, threads, a2c2)?,
+        })
     }
 
     /// Length of the A2C2 head's input (161).
@@ -98,7 +100,11 @@ impl PyVecEnv {
     }
 
     /// Steps every world with `actions` (`float32[N, 2]`, C-contiguous).
-    fn step<'py>(&mut self, py: Python<'py>, actions: PyReadonlyArray2<'py, f32>) -> PyResult<Bound<'py, PyAny>> {
+    fn step<'py>(
+        &mut self,
+        py: Python<'py>,
+        actions: PyReadonlyArray2<'py, f32>,
+    ) -> PyResult<Bound<'py, PyAny>> {
         let n = self.batch.num_envs();
         if actions.shape() != [n, crate::batch::ACT_DIM] {
             return Err(PyValueError::new_err(format!(
@@ -107,10 +113,15 @@ impl PyVecEnv {
                 actions.shape()
             )));
         }
-        let actions = actions.as_slice().map_err(|_| PyValueError::new_err("actions must be C-contiguous float32"))?;
+        let actions = actions
+            .as_slice()
+            .map_err(|_| PyValueError::new_err("actions must be C-contiguous float32"))?;
         let out: StepBuffers = py.detach(|| self.batch.step(actions));
         let info = PyDict::new(py);
-        info.set_item("final_obs", to_2d(py, out.final_obs, crate::batch::OBS_DIM)?)?;
+        info.set_item(
+            "final_obs",
+            to_2d(py, out.final_obs, crate::batch::OBS_DIM)?,
+        )?;
         info.set_item("clearance_m", out.clearance_m.into_pyarray(py))?;
         info.set_item("episode_done", out.episode_done.into_pyarray(py))?;
         info.set_item("success", out.success.into_pyarray(py))?;
@@ -132,7 +143,8 @@ impl PyVecEnv {
 
 fn to_2d(py: Python<'_>, flat: Vec<f32>, cols: usize) -> PyResult<Bound<'_, PyArray2<f32>>> {
     let rows = flat.len() / cols;
-    let array = Array2::from_shape_vec((rows, cols), flat).map_err(|e| PyValueError::new_err(e.to_string()))?;
+    let array = Array2::from_shape_vec((rows, cols), flat)
+        .map_err(|e| PyValueError::new_err(e.to_string()))?;
     Ok(array.into_pyarray(py))
 }
 

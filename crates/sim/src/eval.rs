@@ -90,7 +90,10 @@ impl MethodStatus {
     /// The summaries of the episodes that ran, in seed order (empty when unavailable).
     pub fn summaries(&self) -> Vec<EpisodeSummary> {
         match self {
-            MethodStatus::Ran { episodes } => episodes.iter().filter_map(|e| e.summary.as_ref().ok().copied()).collect(),
+            MethodStatus::Ran { episodes } => episodes
+                .iter()
+                .filter_map(|e| e.summary.as_ref().ok().copied())
+                .collect(),
             MethodStatus::Unavailable { .. } => Vec::new(),
         }
     }
@@ -160,7 +163,12 @@ pub enum Progress {
 /// where only AsyncShield runs (Table III evaluates the transferred policy alone).
 pub fn methods_for(config: &EvalConfig, scenario: &Scenario) -> Vec<MethodId> {
     if crate::paper::is_cross_embodiment(&scenario.name) {
-        config.methods.iter().copied().filter(|m| *m == MethodId::AsyncShield).collect()
+        config
+            .methods
+            .iter()
+            .copied()
+            .filter(|m| *m == MethodId::AsyncShield)
+            .collect()
     } else {
         config.methods.clone()
     }
@@ -170,21 +178,39 @@ pub fn methods_for(config: &EvalConfig, scenario: &Scenario) -> Vec<MethodId> {
 ///
 /// # Errors
 /// [`EvalError`] when a scenario does not load, nothing was requested, or the pool cannot start.
-pub fn evaluate(config: &EvalConfig, progress: &(dyn Fn(Progress) + Sync)) -> Result<Evaluation, EvalError> {
+pub fn evaluate(
+    config: &EvalConfig,
+    progress: &(dyn Fn(Progress) + Sync),
+) -> Result<Evaluation, EvalError> {
     if config.scenarios.is_empty() {
         return Err(EvalError::Empty("scenario"));
     }
     if config.methods.is_empty() {
         return Err(EvalError::Empty("method"));
     }
-    let scenarios: Vec<Scenario> = config.scenarios.iter().map(|s| Scenario::load(s)).collect::<Result<_, _>>()?;
-    let availability: Vec<(MethodId, Option<String>)> =
-        config.methods.iter().map(|&m| (m, m.build(&config.models).err().map(|e| e.to_string()))).collect();
-    let unavailable = |m: MethodId| availability.iter().find(|(id, _)| *id == m).and_then(|(_, r)| r.clone());
+    let scenarios: Vec<Scenario> = config
+        .scenarios
+        .iter()
+        .map(|s| Scenario::load(s))
+        .collect::<Result<_, _>>()?;
+    let availability: Vec<(MethodId, Option<String>)> = config
+        .methods
+        .iter()
+        .map(|&m| (m, m.build(&config.models).err().map(|e| e.to_string())))
+        .collect();
+    let unavailable = |m: MethodId| {
+        availability
+            .iter()
+            .find(|(id, _)| *id == m)
+            .and_then(|(_, r)| r.clone())
+    };
     let planned: u64 = scenarios
         .iter()
         .map(|s| {
-            let runnable = methods_for(config, s).into_iter().filter(|m| unavailable(*m).is_none()).count() as u64;
+            let runnable = methods_for(config, s)
+                .into_iter()
+                .filter(|m| unavailable(*m).is_none())
+                .count() as u64;
             runnable * (seeds(config, s).end - seeds(config, s).start)
         })
         .sum();
@@ -193,17 +219,27 @@ pub fn evaluate(config: &EvalConfig, progress: &(dyn Fn(Progress) + Sync)) -> Re
     if let Some(threads) = config.threads {
         pool = pool.num_threads(threads);
     }
-    let pool = pool.build().map_err(|source| EvalError::Threads { threads: config.threads.unwrap_or(0), source })?;
+    let pool = pool.build().map_err(|source| EvalError::Threads {
+        threads: config.threads.unwrap_or(0),
+        source,
+    })?;
     let results = pool.install(|| {
         scenarios
             .iter()
             .zip(&config.scenarios)
-            .map(|(scenario, source)| evaluate_scenario(config, scenario, source, &unavailable, progress))
+            .map(|(scenario, source)| {
+                evaluate_scenario(config, scenario, source, &unavailable, progress)
+            })
             .collect()
     });
-    let trained_radius_m =
-        OnnxPolicy::from_path(&config.models.asyncshield).ok().map(|policy| policy.metadata().trained_radius_m);
-    Ok(Evaluation { config: config.clone(), trained_radius_m, scenarios: results })
+    let trained_radius_m = OnnxPolicy::from_path(&config.models.asyncshield)
+        .ok()
+        .map(|policy| policy.metadata().trained_radius_m);
+    Ok(Evaluation {
+        config: config.clone(),
+        trained_radius_m,
+        scenarios: results,
+    })
 }
 
 /// The seeds of `scenario` under `config`.
@@ -220,8 +256,10 @@ fn evaluate_scenario(
     progress: &(dyn Fn(Progress) + Sync),
 ) -> ScenarioResult {
     let seeds = seeds(config, scenario);
-    let robot_radius_m =
-        seeds.clone().find_map(|seed| Episode::new(scenario, seed).ok()).map(|e| e.footprint().circumscribed_radius_m());
+    let robot_radius_m = seeds
+        .clone()
+        .find_map(|seed| Episode::new(scenario, seed).ok())
+        .map(|e| e.footprint().circumscribed_radius_m());
     let methods = methods_for(config, scenario)
         .into_iter()
         .map(|method| {
@@ -235,7 +273,8 @@ fn evaluate_scenario(
                             || method.build(&config.models),
                             |built, seed| {
                                 let summary = match built {
-                                    Ok(m) => run_episode(scenario, seed, m.as_mut()).map_err(|e| e.to_string()),
+                                    Ok(m) => run_episode(scenario, seed, m.as_mut())
+                                        .map_err(|e| e.to_string()),
                                     Err(e) => Err(e.to_string()),
                                 };
                                 progress(Progress::Finished);
@@ -246,10 +285,18 @@ fn evaluate_scenario(
                     MethodStatus::Ran { episodes }
                 }
             };
-            MethodResult { method, label: method.label(), status }
+            MethodResult {
+                method,
+                label: method.label(),
+                status,
+            }
         })
         .collect();
-    let network = scenario.network_source.profile.clone().unwrap_or_else(|| "inline".to_owned());
+    let network = scenario
+        .network_source
+        .profile
+        .clone()
+        .unwrap_or_else(|| "inline".to_owned());
     ScenarioResult {
         name: scenario.name.clone(),
         source: source.to_owned(),
@@ -265,7 +312,11 @@ fn evaluate_scenario(
 /// `min(successes, failures)` among the methods that ran it (a 2–2 split beats 3–1 beats unanimity), ties
 /// broken by the number of distinct outcomes (success / collision / time-out), then by the lower seed.
 /// Seeds some method could not run are skipped.
-pub fn challenging_seeds(scenario: &ScenarioResult, methods: &[MethodId], count: usize) -> Vec<u64> {
+pub fn challenging_seeds(
+    scenario: &ScenarioResult,
+    methods: &[MethodId],
+    count: usize,
+) -> Vec<u64> {
     use asyncshield_core::metrics::Outcome;
     let ran: Vec<&Vec<EpisodeResult>> = methods
         .iter()
@@ -274,18 +325,34 @@ pub fn challenging_seeds(scenario: &ScenarioResult, methods: &[MethodId], count:
             MethodStatus::Unavailable { .. } => None,
         })
         .collect();
-    let Some(first) = ran.first() else { return Vec::new() };
+    let Some(first) = ran.first() else {
+        return Vec::new();
+    };
     let mut scored: Vec<(usize, usize, u64)> = (0..first.len())
         .filter_map(|i| {
-            let outcomes: Option<Vec<Outcome>> = ran.iter().map(|eps| eps[i].summary.as_ref().ok().map(|s| s.outcome)).collect();
+            let outcomes: Option<Vec<Outcome>> = ran
+                .iter()
+                .map(|eps| eps[i].summary.as_ref().ok().map(|s| s.outcome))
+                .collect();
             let outcomes = outcomes?;
             let successes = outcomes.iter().filter(|o| **o == Outcome::Success).count();
-            let distinct = [Outcome::Success, Outcome::Collision, Outcome::Timeout].iter().filter(|k| outcomes.contains(k)).count();
-            Some((successes.min(outcomes.len() - successes), distinct, first[i].seed))
+            let distinct = [Outcome::Success, Outcome::Collision, Outcome::Timeout]
+                .iter()
+                .filter(|k| outcomes.contains(k))
+                .count();
+            Some((
+                successes.min(outcomes.len() - successes),
+                distinct,
+                first[i].seed,
+            ))
         })
         .collect();
     scored.sort_by(|a, b| b.0.cmp(&a.0).then(b.1.cmp(&a.1)).then(a.2.cmp(&b.2)));
-    scored.into_iter().take(count).map(|(.., seed)| seed).collect()
+    scored
+        .into_iter()
+        .take(count)
+        .map(|(.., seed)| seed)
+        .collect()
 }
 
 #[cfg(test)]
@@ -296,7 +363,14 @@ mod tests {
     fn summary(seed: u64, outcome: Outcome) -> EpisodeResult {
         EpisodeResult {
             seed,
-            summary: Ok(EpisodeSummary { episode: seed, outcome, duration_s: 1.0, steps: 20, mean_cte_m: 0.1, risk_steps: 0 }),
+            summary: Ok(EpisodeSummary {
+                episode: seed,
+                outcome,
+                duration_s: 1.0,
+                steps: 20,
+                mean_cte_m: 0.1,
+                risk_steps: 0,
+            }),
         }
     }
 
@@ -307,13 +381,20 @@ mod tests {
             methods: vec![MethodId::Naive, MethodId::Rtc, MethodId::AsyncShield],
             episodes: Some(3),
             seed: Some(5),
-            models: Models { asyncshield: "/nonexistent/asyncshield.onnx".into(), ..Models::default() },
+            models: Models {
+                asyncshield: "/nonexistent/asyncshield.onnx".into(),
+                ..Models::default()
+            },
             threads: Some(threads),
         };
         let render = |threads| {
             let evaluation = evaluate(&config(threads), &|_| {}).unwrap();
             let report = crate::report::Report::new(&evaluation);
-            (report.table_i_markdown(), report.to_json(), crate::report::episodes_csv(&evaluation))
+            (
+                report.table_i_markdown(),
+                report.to_json(),
+                crate::report::episodes_csv(&evaluation),
+            )
         };
         let (md, json, csv) = render(2);
         assert_eq!((md.clone(), json.clone(), csv.clone()), render(2));
@@ -325,7 +406,12 @@ mod tests {
     #[test]
     fn challenging_seeds_prefer_split_outcomes_then_low_seeds() {
         use Outcome::{Collision as C, Success as S, Timeout as T};
-        let runs = [[S, S, C, S, C], [S, C, C, S, T], [S, C, S, C, T], [S, S, C, C, C]];
+        let runs = [
+            [S, S, C, S, C],
+            [S, C, C, S, T],
+            [S, C, S, C, T],
+            [S, S, C, C, C],
+        ];
         let scenario = ScenarioResult {
             name: "x".into(),
             source: "x".into(),
@@ -333,19 +419,33 @@ mod tests {
             first_seed: 10,
             episodes: 5,
             robot_radius_m: None,
-            methods: [MethodId::Naive, MethodId::Rtc, MethodId::Reprojection, MethodId::NoRlAdapter]
-                .into_iter()
-                .zip(runs)
-                .map(|(method, outcomes)| MethodResult {
-                    method,
-                    label: method.label(),
-                    status: MethodStatus::Ran {
-                        episodes: outcomes.iter().enumerate().map(|(i, o)| summary(10 + i as u64, *o)).collect(),
-                    },
-                })
-                .collect(),
+            methods: [
+                MethodId::Naive,
+                MethodId::Rtc,
+                MethodId::Reprojection,
+                MethodId::NoRlAdapter,
+            ]
+            .into_iter()
+            .zip(runs)
+            .map(|(method, outcomes)| MethodResult {
+                method,
+                label: method.label(),
+                status: MethodStatus::Ran {
+                    episodes: outcomes
+                        .iter()
+                        .enumerate()
+                        .map(|(i, o)| summary(10 + i as u64, *o))
+                        .collect(),
+                },
+            })
+            .collect(),
         };
-        let methods = [MethodId::Naive, MethodId::Rtc, MethodId::Reprojection, MethodId::NoRlAdapter];
+        let methods = [
+            MethodId::Naive,
+            MethodId::Rtc,
+            MethodId::Reprojection,
+            MethodId::NoRlAdapter,
+        ];
         // Seed 10: 4–0; 11: 2–2 (S, C); 12: 1–3; 13: 2–2; 14: 0–4 with two kinds of failure.
         assert_eq!(challenging_seeds(&scenario, &methods, 4), [11, 13, 12, 14]);
     }

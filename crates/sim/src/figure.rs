@@ -68,45 +68,85 @@ pub struct Figure {
 ///
 /// # Errors
 /// [`FigureError`] when there is nothing to draw or a file cannot be written.
-pub fn write_figure(evaluation: &Evaluation, models: &Models, dir: &Path) -> Result<Figure, FigureError> {
-    let table_i: Vec<&ScenarioResult> =
-        evaluation.scenarios.iter().filter(|s| !crate::paper::is_cross_embodiment(&s.name)).collect();
-    let scenario = table_i.iter().find(|s| s.name == "paper-eval-mixed").or(table_i.first()).ok_or(FigureError::Nothing)?;
+pub fn write_figure(
+    evaluation: &Evaluation,
+    models: &Models,
+    dir: &Path,
+) -> Result<Figure, FigureError> {
+    let table_i: Vec<&ScenarioResult> = evaluation
+        .scenarios
+        .iter()
+        .filter(|s| !crate::paper::is_cross_embodiment(&s.name))
+        .collect();
+    let scenario = table_i
+        .iter()
+        .find(|s| s.name == "paper-eval-mixed")
+        .or(table_i.first())
+        .ok_or(FigureError::Nothing)?;
     let methods: Vec<MethodId> = TABLE_I
         .into_iter()
-        .filter(|m| scenario.method(*m).is_some_and(|r| matches!(r.status, MethodStatus::Ran { .. })))
+        .filter(|m| {
+            scenario
+                .method(*m)
+                .is_some_and(|r| matches!(r.status, MethodStatus::Ran { .. }))
+        })
         .collect();
     let seeds = challenging_seeds(scenario, &methods, FIGURE_EPISODES);
     if methods.is_empty() || seeds.is_empty() {
         return Err(FigureError::Nothing);
     }
-    let loaded = Scenario::load(&scenario.source).map_err(|e| FigureError::Episode(e.to_string()))?;
+    let loaded =
+        Scenario::load(&scenario.source).map_err(|e| FigureError::Episode(e.to_string()))?;
     let mut traces: Vec<EpisodeTrace> = Vec::new();
     for &seed in &seeds {
         for &method in &methods {
-            let mut built = method.build(models).map_err(|e| FigureError::Episode(e.to_string()))?;
+            let mut built = method
+                .build(models)
+                .map_err(|e| FigureError::Episode(e.to_string()))?;
             traces.push(
-                record_episode(&loaded, seed, built.as_mut()).map_err(|e| FigureError::Episode(format!("seed {seed}: {e}")))?,
+                record_episode(&loaded, seed, built.as_mut())
+                    .map_err(|e| FigureError::Episode(format!("seed {seed}: {e}")))?,
             );
         }
     }
     let mcap_dir = dir.join("fig3");
-    std::fs::create_dir_all(&mcap_dir).map_err(|e| FigureError::Episode(format!("{}: {e}", mcap_dir.display())))?;
+    std::fs::create_dir_all(&mcap_dir)
+        .map_err(|e| FigureError::Episode(format!("{}: {e}", mcap_dir.display())))?;
     let mut mcaps = Vec::new();
-    for (trace, (seed, method)) in traces.iter().zip(seeds.iter().flat_map(|s| methods.iter().map(move |m| (*s, *m)))) {
+    for (trace, (seed, method)) in traces.iter().zip(
+        seeds
+            .iter()
+            .flat_map(|s| methods.iter().map(move |m| (*s, *m))),
+    ) {
         let path = mcap_dir.join(format!("seed{seed}-{method}.mcap"));
         write_mcap_file(trace, &loaded.to_json(), &path)?;
         mcaps.push(path);
     }
     let png = dir.join("fig3.png");
-    let draw_error = |e: &dyn std::fmt::Display| FigureError::Draw { path: png.display().to_string(), message: e.to_string() };
+    let draw_error = |e: &dyn std::fmt::Display| FigureError::Draw {
+        path: png.display().to_string(),
+        message: e.to_string(),
+    };
     {
-        let size_px = (PANEL_PX * methods.len() as u32, PANEL_PX * seeds.len() as u32);
+        let size_px = (
+            PANEL_PX * methods.len() as u32,
+            PANEL_PX * seeds.len() as u32,
+        );
         let root = BitMapBackend::new(&png, size_px).into_drawing_area();
-        for (area, trace) in root.split_evenly((seeds.len(), methods.len())).iter().zip(&traces) {
+        for (area, trace) in root
+            .split_evenly((seeds.len(), methods.len()))
+            .iter()
+            .zip(&traces)
+        {
             draw_panel(area, trace).map_err(|e| draw_error(&e))?;
         }
         root.present().map_err(|e| draw_error(&e))?;
     }
-    Ok(Figure { scenario: scenario.name.clone(), seeds, methods, png, mcaps })
+    Ok(Figure {
+        scenario: scenario.name.clone(),
+        seeds,
+        methods,
+        png,
+        mcaps,
+    })
 }

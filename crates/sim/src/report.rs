@@ -34,8 +34,12 @@ pub const TABLE_I: [MethodId; 6] = [
 ];
 
 /// Rows of Table II, in order.
-pub const TABLE_II: [MethodId; 4] =
-    [MethodId::AsyncShield, MethodId::NoTemporalAlignment, MethodId::NoRlAdapter, MethodId::NoSafety];
+pub const TABLE_II: [MethodId; 4] = [
+    MethodId::AsyncShield,
+    MethodId::NoTemporalAlignment,
+    MethodId::NoRlAdapter,
+    MethodId::NoSafety,
+];
 
 /// z of a two-sided 95 % interval.
 const Z_95: f64 = 1.959_963_984_540_054;
@@ -72,11 +76,24 @@ pub struct Metrics {
 impl Metrics {
     fn of(episodes: &[EpisodeSummary], core: MethodMetrics) -> Self {
         let n = episodes.len();
-        let successes = episodes.iter().filter(|e| e.outcome == Outcome::Success).count();
+        let successes = episodes
+            .iter()
+            .filter(|e| e.outcome == Outcome::Success)
+            .count();
         let (lo, hi) = wilson_interval(successes, n, Z_95);
-        let pct = |outcome| if n == 0 { 0.0 } else { 100.0 * episodes.iter().filter(|e| e.outcome == outcome).count() as f64 / n as f64 };
+        let pct = |outcome| {
+            if n == 0 {
+                0.0
+            } else {
+                100.0 * episodes.iter().filter(|e| e.outcome == outcome).count() as f64 / n as f64
+            }
+        };
         let half_m = if n > 1 {
-            let var = episodes.iter().map(|e| (e.mean_cte_m - core.cte_m).powi(2)).sum::<f64>() / (n - 1) as f64;
+            let var = episodes
+                .iter()
+                .map(|e| (e.mean_cte_m - core.cte_m).powi(2))
+                .sum::<f64>()
+                / (n - 1) as f64;
             Z_95 * (var / n as f64).sqrt()
         } else {
             0.0
@@ -140,7 +157,12 @@ pub struct Report {
     pub trained_radius_m: Option<f64>,
 }
 
-fn column(scenario: &ScenarioResult, methods: &[MethodId], table: Table, trained_radius_m: Option<f64>) -> TableColumn {
+fn column(
+    scenario: &ScenarioResult,
+    methods: &[MethodId],
+    table: Table,
+    trained_radius_m: Option<f64>,
+) -> TableColumn {
     let present: Vec<_> = methods.iter().filter_map(|m| scenario.method(*m)).collect();
     let ran: Vec<(MethodId, Vec<EpisodeSummary>)> = present
         .iter()
@@ -155,7 +177,9 @@ fn column(scenario: &ScenarioResult, methods: &[MethodId], table: Table, trained
             let index = ran.iter().position(|(id, _)| *id == m.method);
             let (unavailable, setup_errors) = match &m.status {
                 MethodStatus::Unavailable { reason } => (Some(reason.clone()), 0),
-                MethodStatus::Ran { episodes } => (None, episodes.iter().filter(|e| e.summary.is_err()).count()),
+                MethodStatus::Ran { episodes } => {
+                    (None, episodes.iter().filter(|e| e.summary.is_err()).count())
+                }
             };
             Row {
                 method: m.method,
@@ -168,10 +192,19 @@ fn column(scenario: &ScenarioResult, methods: &[MethodId], table: Table, trained
         })
         .collect();
     let shared = (table == Table::Main)
-        .then(|| aggregated.first().map(|m| (m.shared_successes, paper::shared_successes(&scenario.name))))
+        .then(|| {
+            aggregated
+                .first()
+                .map(|m| (m.shared_successes, paper::shared_successes(&scenario.name)))
+        })
         .flatten();
     let inflation_m = (table == Table::CrossEmbodiment)
-        .then(|| scenario.robot_radius_m.zip(trained_radius_m).map(|(r, t)| r - t))
+        .then(|| {
+            scenario
+                .robot_radius_m
+                .zip(trained_radius_m)
+                .map(|(r, t)| r - t)
+        })
         .flatten();
     TableColumn {
         scenario: scenario.name.clone(),
@@ -187,13 +220,23 @@ fn column(scenario: &ScenarioResult, methods: &[MethodId], table: Table, trained
 impl Report {
     /// The tables of `evaluation`.
     pub fn new(evaluation: &Evaluation) -> Self {
-        let (embodiments, profiles): (Vec<&ScenarioResult>, Vec<&ScenarioResult>) =
-            evaluation.scenarios.iter().partition(|s| paper::is_cross_embodiment(&s.name));
+        let (embodiments, profiles): (Vec<&ScenarioResult>, Vec<&ScenarioResult>) = evaluation
+            .scenarios
+            .iter()
+            .partition(|s| paper::is_cross_embodiment(&s.name));
         let t = evaluation.trained_radius_m;
         let has_rows = |c: &TableColumn| !c.rows.is_empty();
         Self {
-            table_i: profiles.iter().map(|s| column(s, &TABLE_I, Table::Main, t)).filter(has_rows).collect(),
-            table_ii: profiles.iter().map(|s| column(s, &TABLE_II, Table::Ablation, t)).filter(has_rows).collect(),
+            table_i: profiles
+                .iter()
+                .map(|s| column(s, &TABLE_I, Table::Main, t))
+                .filter(has_rows)
+                .collect(),
+            table_ii: profiles
+                .iter()
+                .map(|s| column(s, &TABLE_II, Table::Ablation, t))
+                .filter(has_rows)
+                .collect(),
             table_iii: embodiments
                 .iter()
                 .map(|s| column(s, &[MethodId::AsyncShield], Table::CrossEmbodiment, t))
@@ -208,14 +251,28 @@ impl Report {
         let mut md = String::from("## Table I — main comparison\n\n");
         md += "SR with its Wilson 95 % interval; CTE episode-weighted; RER pooled over all steps; TTG on the \
                shared-success set (episodes every Table I method that ran solved).\n\n";
-        grid(&mut md, &self.table_i, &["SR %", "CTE m", "RER %", "TTG s"], |m, p| {
-            [
-                (m.map(sr_cell), p.map(|p| format!("{:.1}", p.sr_pct))),
-                (m.map(|m| format!("{:.3}", m.core.cte_m)), p.and_then(|p| p.cte_m).map(|v| format!("{v:.3}"))),
-                (m.map(|m| format!("{:.2}", m.core.rer_pct)), p.map(|p| format!("{:.1}", p.rer_pct))),
-                (m.map(|m| m.core.ttg_s.map_or("—".into(), |v| format!("{v:.2}"))), p.and_then(|p| p.ttg_s).map(|v| format!("{v:.2}"))),
-            ]
-        });
+        grid(
+            &mut md,
+            &self.table_i,
+            &["SR %", "CTE m", "RER %", "TTG s"],
+            |m, p| {
+                [
+                    (m.map(sr_cell), p.map(|p| format!("{:.1}", p.sr_pct))),
+                    (
+                        m.map(|m| format!("{:.3}", m.core.cte_m)),
+                        p.and_then(|p| p.cte_m).map(|v| format!("{v:.3}")),
+                    ),
+                    (
+                        m.map(|m| format!("{:.2}", m.core.rer_pct)),
+                        p.map(|p| format!("{:.1}", p.rer_pct)),
+                    ),
+                    (
+                        m.map(|m| m.core.ttg_s.map_or("—".into(), |v| format!("{v:.2}"))),
+                        p.and_then(|p| p.ttg_s).map(|v| format!("{v:.2}")),
+                    ),
+                ]
+            },
+        );
         md += "\nShared-success set:";
         for c in &self.table_i {
             match c.shared_successes {
@@ -238,13 +295,24 @@ impl Report {
     /// Table II as Markdown.
     pub fn table_ii_markdown(&self) -> String {
         let mut md = String::from("## Table II — ablations\n\n");
-        grid(&mut md, &self.table_ii, &["SR %", "CTE m", "RER %"], |m, p| {
-            [
-                (m.map(sr_cell), p.map(|p| format!("{:.1}", p.sr_pct))),
-                (m.map(|m| format!("{:.3}", m.core.cte_m)), p.and_then(|p| p.cte_m).map(|v| format!("{v:.3}"))),
-                (m.map(|m| format!("{:.2}", m.core.rer_pct)), p.map(|p| format!("{:.1}", p.rer_pct))),
-            ]
-        });
+        grid(
+            &mut md,
+            &self.table_ii,
+            &["SR %", "CTE m", "RER %"],
+            |m, p| {
+                [
+                    (m.map(sr_cell), p.map(|p| format!("{:.1}", p.sr_pct))),
+                    (
+                        m.map(|m| format!("{:.3}", m.core.cte_m)),
+                        p.and_then(|p| p.cte_m).map(|v| format!("{v:.3}")),
+                    ),
+                    (
+                        m.map(|m| format!("{:.2}", m.core.rer_pct)),
+                        p.map(|p| format!("{:.1}", p.rer_pct)),
+                    ),
+                ]
+            },
+        );
         footnotes(&mut md, &self.table_ii);
         md
     }
@@ -252,8 +320,15 @@ impl Report {
     /// Table III as Markdown.
     pub fn table_iii_markdown(&self) -> String {
         let mut md = String::from("## Table III — zero-shot cross-embodiment (AsyncShield)\n\n");
-        let trained = self.trained_radius_m.map_or("unknown (model unavailable)".into(), |t| format!("{t:.3} m"));
-        let _ = writeln!(md, "Collision Radius Inflation = robot radius − trained radius ({trained}).\n");
+        let trained = self
+            .trained_radius_m
+            .map_or("unknown (model unavailable)".into(), |t| {
+                format!("{t:.3} m")
+            });
+        let _ = writeln!(
+            md,
+            "Collision Radius Inflation = robot radius − trained radius ({trained}).\n"
+        );
         md += "| Embodiment | Network | Inflation m | | SR % [95 % CI] | RER % |\n|---|---|---|---|---|---|\n";
         for c in &self.table_iii {
             let inflation = c.inflation_m.map_or("—".into(), |v| format!("{v:+.3}"));
@@ -262,7 +337,11 @@ impl Report {
                     Some(m) => format!("{} | {:.2}", sr_cell(m), m.core.rer_pct),
                     None => "unavailable¹ | —".into(),
                 };
-                let _ = writeln!(md, "| {} | {} | {inflation} | ours | {ours} |", c.scenario, c.network);
+                let _ = writeln!(
+                    md,
+                    "| {} | {} | {inflation} | ours | {ours} |",
+                    c.scenario, c.network
+                );
                 if let Some(p) = row.paper {
                     let _ = writeln!(md, "| | | | paper | {:.1} | {:.2} |", p.sr_pct, p.rer_pct);
                 }
@@ -279,7 +358,10 @@ impl Report {
 }
 
 fn sr_cell(m: &Metrics) -> String {
-    format!("{:.1} [{:.1}, {:.1}]", m.core.success_rate_pct, m.sr_ci95_pct.0, m.sr_ci95_pct.1)
+    format!(
+        "{:.1} [{:.1}, {:.1}]",
+        m.core.success_rate_pct, m.sr_ci95_pct.0, m.sr_ci95_pct.1
+    )
 }
 
 /// A Markdown grid: methods down, `(scenario × metric)` across, an "ours" and a "paper" line per method.
@@ -294,7 +376,15 @@ fn grid<const N: usize>(
         return;
     }
     for c in columns {
-        let _ = writeln!(md, "- `{}`: network `{}`, seeds {}..{} ({} episodes per method)", c.scenario, c.network, c.first_seed, c.first_seed + c.episodes, c.episodes);
+        let _ = writeln!(
+            md,
+            "- `{}`: network `{}`, seeds {}..{} ({} episodes per method)",
+            c.scenario,
+            c.network,
+            c.first_seed,
+            c.first_seed + c.episodes,
+            c.episodes
+        );
     }
     md.push_str("\n| Method | |");
     for c in columns {
@@ -305,13 +395,33 @@ fn grid<const N: usize>(
     md.push_str("\n|---|---|");
     md.push_str(&"---|".repeat(columns.len() * N));
     md.push('\n');
-    let methods: Vec<(MethodId, &str)> = columns[0].rows.iter().map(|r| (r.method, r.label)).collect();
+    let methods: Vec<(MethodId, &str)> = columns[0]
+        .rows
+        .iter()
+        .map(|r| (r.method, r.label))
+        .collect();
     for (method, label) in methods {
-        let rows: Vec<Option<&Row>> = columns.iter().map(|c| c.rows.iter().find(|r| r.method == method)).collect();
-        let per_column: Vec<[(Option<String>, Option<String>); N]> =
-            rows.iter().map(|r| cells(r.and_then(|r| r.ours.as_ref()), r.and_then(|r| r.paper.as_ref()))).collect();
-        let unavailable = rows.iter().any(|r| r.is_some_and(|r| r.unavailable.is_some()));
-        let _ = write!(md, "| {label}{} | ours |", if unavailable { " ¹" } else { "" });
+        let rows: Vec<Option<&Row>> = columns
+            .iter()
+            .map(|c| c.rows.iter().find(|r| r.method == method))
+            .collect();
+        let per_column: Vec<[(Option<String>, Option<String>); N]> = rows
+            .iter()
+            .map(|r| {
+                cells(
+                    r.and_then(|r| r.ours.as_ref()),
+                    r.and_then(|r| r.paper.as_ref()),
+                )
+            })
+            .collect();
+        let unavailable = rows
+            .iter()
+            .any(|r| r.is_some_and(|r| r.unavailable.is_some()));
+        let _ = write!(
+            md,
+            "| {label}{} | ours |",
+            if unavailable { " ¹" } else { "" }
+        );
         for (row, cells) in rows.iter().zip(&per_column) {
             for (ours, _) in cells {
                 let text = match (row.and_then(|r| r.unavailable.as_ref()), ours) {
@@ -323,7 +433,10 @@ fn grid<const N: usize>(
             }
         }
         md.push('\n');
-        if per_column.iter().any(|cells| cells.iter().any(|(_, p)| p.is_some())) {
+        if per_column
+            .iter()
+            .any(|cells| cells.iter().any(|(_, p)| p.is_some()))
+        {
             md.push_str("| | paper |");
             for cells in &per_column {
                 for (_, paper) in cells {
@@ -336,7 +449,11 @@ fn grid<const N: usize>(
 }
 
 fn footnotes(md: &mut String, columns: &[TableColumn]) {
-    let mut reasons: Vec<&str> = columns.iter().flat_map(|c| &c.rows).filter_map(|r| r.unavailable.as_deref()).collect();
+    let mut reasons: Vec<&str> = columns
+        .iter()
+        .flat_map(|c| &c.rows)
+        .filter_map(|r| r.unavailable.as_deref())
+        .collect();
     reasons.sort_unstable();
     reasons.dedup();
     if !reasons.is_empty() {
@@ -345,18 +462,28 @@ fn footnotes(md: &mut String, columns: &[TableColumn]) {
             let _ = writeln!(md, "- {reason}");
         }
     }
-    let errors: usize = columns.iter().flat_map(|c| &c.rows).map(|r| r.setup_errors).sum();
+    let errors: usize = columns
+        .iter()
+        .flat_map(|c| &c.rows)
+        .map(|r| r.setup_errors)
+        .sum();
     if errors > 0 {
-        let _ = writeln!(md, "\n{errors} episode(s) could not be set up (no feasible world for the seed) and are left out.");
+        let _ = writeln!(
+            md,
+            "\n{errors} episode(s) could not be set up (no feasible world for the seed) and are left out."
+        );
     }
 }
 
 /// Per-episode CSV: one line per (scenario, method, seed).
 pub fn episodes_csv(evaluation: &Evaluation) -> String {
-    let mut csv = String::from("scenario,method,seed,outcome,duration_s,steps,mean_cte_m,risk_steps,error\n");
+    let mut csv =
+        String::from("scenario,method,seed,outcome,duration_s,steps,mean_cte_m,risk_steps,error\n");
     for scenario in &evaluation.scenarios {
         for method in &scenario.methods {
-            let MethodStatus::Ran { episodes } = &method.status else { continue };
+            let MethodStatus::Ran { episodes } = &method.status else {
+                continue;
+            };
             for e in episodes {
                 let _ = match &e.summary {
                     Ok(s) => writeln!(
@@ -365,13 +492,23 @@ pub fn episodes_csv(evaluation: &Evaluation) -> String {
                         scenario.name,
                         method.method,
                         e.seed,
-                        serde_json::to_value(s.outcome).ok().and_then(|v| v.as_str().map(str::to_owned)).unwrap_or_default(),
+                        serde_json::to_value(s.outcome)
+                            .ok()
+                            .and_then(|v| v.as_str().map(str::to_owned))
+                            .unwrap_or_default(),
                         s.duration_s,
                         s.steps,
                         s.mean_cte_m,
                         s.risk_steps
                     ),
-                    Err(error) => writeln!(csv, "{},{},{},,,,,,\"{}\"", scenario.name, method.method, e.seed, error.replace('"', "'")),
+                    Err(error) => writeln!(
+                        csv,
+                        "{},{},{},,,,,,\"{}\"",
+                        scenario.name,
+                        method.method,
+                        e.seed,
+                        error.replace('"', "'")
+                    ),
                 };
             }
         }
@@ -391,7 +528,11 @@ pub fn write(evaluation: &Evaluation, dir: &Path) -> Result<Vec<PathBuf>, std::i
     };
     std::fs::create_dir_all(dir).map_err(with_path(dir))?;
     let report = Report::new(evaluation);
-    let (t1, t2, t3) = (report.table_i_markdown(), report.table_ii_markdown(), report.table_iii_markdown());
+    let (t1, t2, t3) = (
+        report.table_i_markdown(),
+        report.table_ii_markdown(),
+        report.table_iii_markdown(),
+    );
     let all = format!("{t1}\n{t2}\n{t3}");
     let files = [
         ("table1.md", t1),
@@ -420,27 +561,59 @@ mod tests {
     fn wilson_matches_reference_values() {
         // Reference values computed independently (Python, the textbook Wilson score formula).
         let (lo, hi) = wilson_interval(480, 600, Z_95);
-        assert!((lo - 0.766_130_348).abs() < 1e-8 && (hi - 0.830_052_631).abs() < 1e-8, "{lo} {hi}");
+        assert!(
+            (lo - 0.766_130_348).abs() < 1e-8 && (hi - 0.830_052_631).abs() < 1e-8,
+            "{lo} {hi}"
+        );
         // Never outside [0, 1], and wide for tiny n.
         assert_eq!(wilson_interval(0, 0, Z_95), (0.0, 1.0));
         let (lo, hi) = wilson_interval(0, 10, Z_95);
         assert!(lo == 0.0 && (hi - 0.2775).abs() < 1e-3, "{hi}");
     }
 
-    fn episode(seed: u64, outcome: Outcome, duration_s: f64, steps: u64, cte: f64, risk: u64) -> EpisodeResult {
+    fn episode(
+        seed: u64,
+        outcome: Outcome,
+        duration_s: f64,
+        steps: u64,
+        cte: f64,
+        risk: u64,
+    ) -> EpisodeResult {
         EpisodeResult {
             seed,
-            summary: Ok(EpisodeSummary { episode: seed, outcome, duration_s, steps, mean_cte_m: cte, risk_steps: risk }),
+            summary: Ok(EpisodeSummary {
+                episode: seed,
+                outcome,
+                duration_s,
+                steps,
+                mean_cte_m: cte,
+                risk_steps: risk,
+            }),
         }
     }
 
     /// Two methods on three seeds, hand-made: every aggregate is checked by hand.
     fn synthetic() -> Evaluation {
         use Outcome::*;
-        let a = vec![episode(0, Success, 8.0, 160, 0.5, 0), episode(1, Success, 10.0, 200, 0.7, 20), episode(2, Collision, 3.0, 60, 1.5, 30)];
-        let b = vec![episode(0, Success, 9.0, 180, 0.4, 18), episode(1, Timeout, 30.0, 600, 2.0, 0), episode(2, Success, 7.0, 140, 0.6, 0)];
-        let models = Models { asyncshield: "/nonexistent/m.onnx".into(), ..Models::default() };
-        let method = |method: MethodId, episodes| MethodResult { method, label: method.label(), status: MethodStatus::Ran { episodes } };
+        let a = vec![
+            episode(0, Success, 8.0, 160, 0.5, 0),
+            episode(1, Success, 10.0, 200, 0.7, 20),
+            episode(2, Collision, 3.0, 60, 1.5, 30),
+        ];
+        let b = vec![
+            episode(0, Success, 9.0, 180, 0.4, 18),
+            episode(1, Timeout, 30.0, 600, 2.0, 0),
+            episode(2, Success, 7.0, 140, 0.6, 0),
+        ];
+        let models = Models {
+            asyncshield: "/nonexistent/m.onnx".into(),
+            ..Models::default()
+        };
+        let method = |method: MethodId, episodes| MethodResult {
+            method,
+            label: method.label(),
+            status: MethodStatus::Ran { episodes },
+        };
         Evaluation {
             config: EvalConfig {
                 scenarios: vec!["paper-eval-mixed".into()],
@@ -464,7 +637,9 @@ mod tests {
                     MethodResult {
                         method: MethodId::A2c2,
                         label: MethodId::A2c2.label(),
-                        status: MethodStatus::Unavailable { reason: "A2C2: model file /x/a2c2-head.onnx does not exist".into() },
+                        status: MethodStatus::Unavailable {
+                            reason: "A2C2: model file /x/a2c2-head.onnx does not exist".into(),
+                        },
                     },
                 ],
             }],
@@ -477,8 +652,22 @@ mod tests {
         let column = &report.table_i[0];
         // Only seed 0 is solved by both: shared-success set of size 1, TTG 8.0 and 9.0.
         assert_eq!(column.shared_successes, Some((1, Some(100))));
-        let rtc = column.rows.iter().find(|r| r.method == MethodId::Rtc).unwrap().ours.as_ref().unwrap();
-        let naive = column.rows.iter().find(|r| r.method == MethodId::Naive).unwrap().ours.as_ref().unwrap();
+        let rtc = column
+            .rows
+            .iter()
+            .find(|r| r.method == MethodId::Rtc)
+            .unwrap()
+            .ours
+            .as_ref()
+            .unwrap();
+        let naive = column
+            .rows
+            .iter()
+            .find(|r| r.method == MethodId::Naive)
+            .unwrap()
+            .ours
+            .as_ref()
+            .unwrap();
         assert_eq!((rtc.core.ttg_s, naive.core.ttg_s), (Some(8.0), Some(9.0)));
         // SR 2/3; CTE episode-weighted (0.5 + 0.7 + 1.5) / 3, not step-weighted; RER pooled 50 / 420 steps.
         assert!((rtc.core.success_rate_pct - 200.0 / 3.0).abs() < 1e-9);
@@ -487,10 +676,24 @@ mod tests {
         assert!((naive.core.rer_pct - 100.0 * 18.0 / 920.0).abs() < 1e-9);
         assert!((rtc.collision_pct - 100.0 / 3.0).abs() < 1e-9 && naive.timeout_pct > 33.0);
         // The unavailable method is listed with its reason, never with numbers.
-        let a2c2 = column.rows.iter().find(|r| r.method == MethodId::A2c2).unwrap();
-        assert!(a2c2.ours.is_none() && a2c2.unavailable.as_deref().unwrap().contains("a2c2-head.onnx"));
+        let a2c2 = column
+            .rows
+            .iter()
+            .find(|r| r.method == MethodId::A2c2)
+            .unwrap();
+        assert!(
+            a2c2.ours.is_none()
+                && a2c2
+                    .unavailable
+                    .as_deref()
+                    .unwrap()
+                    .contains("a2c2-head.onnx")
+        );
         let md = report.table_i_markdown();
-        assert!(md.contains("unavailable") && md.contains("a2c2-head.onnx"), "{md}");
+        assert!(
+            md.contains("unavailable") && md.contains("a2c2-head.onnx"),
+            "{md}"
+        );
         assert!(md.contains("paper-eval-mixed 1/3 (paper 100/600)"), "{md}");
         // The paper's RTC mixed row sits under ours.
         assert!(md.contains("| 30.0 | 1.178 | 4.0 | 9.81 |"), "{md}");
@@ -500,6 +703,9 @@ mod tests {
     fn csv_has_one_line_per_episode() {
         let csv = episodes_csv(&synthetic());
         assert_eq!(csv.lines().count(), 1 + 6);
-        assert!(csv.contains("paper-eval-mixed,rtc,2,collision,3,60,1.5,30,"), "{csv}");
+        assert!(
+            csv.contains("paper-eval-mixed,rtc,2,collision,3,60,1.5,30,"),
+            "{csv}"
+        );
     }
 }

@@ -18,7 +18,9 @@ use asyncshield_core::policy::Subgoal;
 use tract_onnx::prelude::*;
 
 use crate::env::{A2C2_DIM, a2c2_features};
-use crate::method::{Anchoring, Method, MethodContext, PURE_PURSUIT_LOOKAHEAD_INDEX, PathFollower, TickInput};
+use crate::method::{
+    Anchoring, Method, MethodContext, PURE_PURSUIT_LOOKAHEAD_INDEX, PathFollower, TickInput,
+};
 
 /// Metadata key: length of the feature vector the head was trained on (must be [`A2C2_DIM`]).
 pub const META_FEATURE_DIM: &str = "asyncshield.a2c2.feature_dim";
@@ -39,7 +41,9 @@ pub enum HeadError {
     #[error("tract: {0}")]
     Tract(String),
     /// `asyncshield.a2c2.feature_dim` is absent or differs from [`A2C2_DIM`].
-    #[error("metadata `{META_FEATURE_DIM}` is {found:?}, expected \"{A2C2_DIM}\" (export the head with the trainer)")]
+    #[error(
+        "metadata `{META_FEATURE_DIM}` is {found:?}, expected \"{A2C2_DIM}\" (export the head with the trainer)"
+    )]
     FeatureDim {
         /// The model's value, if any.
         found: Option<String>,
@@ -77,7 +81,10 @@ impl ResidualHead {
     /// [`HeadError`] naming the unreadable file, the metadata or shape mismatch, or tract's message.
     pub fn from_path(path: impl AsRef<Path>) -> Result<Self, HeadError> {
         let path = path.as_ref();
-        let bytes = std::fs::read(path).map_err(|source| HeadError::Io { path: path.display().to_string(), source })?;
+        let bytes = std::fs::read(path).map_err(|source| HeadError::Io {
+            path: path.display().to_string(),
+            source,
+        })?;
         Self::from_bytes(&bytes)
     }
 
@@ -87,23 +94,49 @@ impl ResidualHead {
     /// As [`Self::from_path`].
     pub fn from_bytes(bytes: &[u8]) -> Result<Self, HeadError> {
         let onnx = onnx();
-        let proto = onnx.proto_model_for_read(&mut &bytes[..]).map_err(tract_error)?;
-        let found = proto.metadata_props.iter().find(|e| e.key == META_FEATURE_DIM).map(|e| e.value.clone());
+        let proto = onnx
+            .proto_model_for_read(&mut &bytes[..])
+            .map_err(tract_error)?;
+        let found = proto
+            .metadata_props
+            .iter()
+            .find(|e| e.key == META_FEATURE_DIM)
+            .map(|e| e.value.clone());
         if found.as_deref().map(str::trim) != Some(A2C2_DIM.to_string().as_str()) {
             return Err(HeadError::FeatureDim { found });
         }
         let mut model = onnx.model_for_proto_model(&proto).map_err(tract_error)?;
         if model.inputs.len() != 1 || model.outputs.len() != 1 {
-            let found = format!("{} inputs, {} outputs", model.inputs.len(), model.outputs.len());
-            return Err(HeadError::Shape { what: "graph", found, expected: "one input and one output" });
+            let found = format!(
+                "{} inputs, {} outputs",
+                model.inputs.len(),
+                model.outputs.len()
+            );
+            return Err(HeadError::Shape {
+                what: "graph",
+                found,
+                expected: "one input and one output",
+            });
         }
-        model.set_input_fact(0, f32::fact([1, A2C2_DIM]).into()).map_err(tract_error)?;
+        model
+            .set_input_fact(0, f32::fact([1, A2C2_DIM]).into())
+            .map_err(tract_error)?;
         let typed = model.into_optimized().map_err(tract_error)?;
         let output = typed.output_fact(0).map_err(tract_error)?;
-        if output.datum_type != f32::datum_type() || output.shape.as_concrete() != Some(&[1usize, 2][..]) {
-            return Err(HeadError::Shape { what: "output", found: format!("{output:?}"), expected: "f32[1, 2]" });
+        if output.datum_type != f32::datum_type()
+            || output.shape.as_concrete() != Some(&[1usize, 2][..])
+        {
+            return Err(HeadError::Shape {
+                what: "output",
+                found: format!("{output:?}"),
+                expected: "f32[1, 2]",
+            });
         }
-        let state = typed.into_runnable().map_err(tract_error)?.spawn().map_err(tract_error)?;
+        let state = typed
+            .into_runnable()
+            .map_err(tract_error)?
+            .spawn()
+            .map_err(tract_error)?;
         let input = Arc::new(Tensor::zero::<f32>(&[1, A2C2_DIM]).map_err(tract_error)?);
         Ok(Self { state, input })
     }
@@ -116,12 +149,21 @@ impl ResidualHead {
         // Unique after the previous run (tract clears its values), so this writes in place.
         Arc::make_mut(&mut self.input)
             .try_as_plain_ram_mut()
-            .and_then(|mut view| view.as_slice_mut::<f32>().map(|s| s.copy_from_slice(features)))
+            .and_then(|mut view| {
+                view.as_slice_mut::<f32>()
+                    .map(|s| s.copy_from_slice(features))
+            })
             .map_err(tract_error)?;
-        let outputs = self.state.run(tvec![TValue::from_const(Arc::clone(&self.input))]).map_err(tract_error)?;
+        let outputs = self
+            .state
+            .run(tvec![TValue::from_const(Arc::clone(&self.input))])
+            .map_err(tract_error)?;
         let (dx, dy) = outputs[0]
             .try_as_plain_ram()
-            .and_then(|view| view.as_slice::<f32>().map(|v| (f64::from(v[0]), f64::from(v[1]))))
+            .and_then(|view| {
+                view.as_slice::<f32>()
+                    .map(|v| (f64::from(v[0]), f64::from(v[1])))
+            })
             .map_err(tract_error)?;
         if !(dx.is_finite() && dy.is_finite()) {
             return Err(HeadError::NonFinite(dx, dy));
@@ -144,7 +186,14 @@ pub struct A2c2 {
 impl A2c2 {
     /// The method with `head`.
     pub fn new(name: &'static str, head: ResidualHead) -> Self {
-        Self { name, base: PathFollower::new(Anchoring::Arrival), head, bins: [0.0; LIDAR_BINS], ticks_per_chunk: 1, ticks_in_chunk: 0 }
+        Self {
+            name,
+            base: PathFollower::new(Anchoring::Arrival),
+            head,
+            bins: [0.0; LIDAR_BINS],
+            ticks_per_chunk: 1,
+            ticks_in_chunk: 0,
+        }
     }
 }
 
@@ -166,12 +215,24 @@ impl Method for A2c2 {
         self.ticks_in_chunk = if adopted { 0 } else { self.ticks_in_chunk + 1 };
         let base = base?;
         let target = base.points[PURE_PURSUIT_LOOKAHEAD_INDEX];
-        let base_subgoal = Subgoal { dx_m: target.x, dy_m: target.y };
+        let base_subgoal = Subgoal {
+            dx_m: target.x,
+            dy_m: target.y,
+        };
         lidar_bins(input.scan, &ObservationConfig::default(), &mut self.bins).ok()?;
-        let features =
-            a2c2_features(&self.bins, &input.odometry.twist, &base, base_subgoal, self.ticks_in_chunk, self.ticks_per_chunk);
+        let features = a2c2_features(
+            &self.bins,
+            &input.odometry.twist,
+            &base,
+            base_subgoal,
+            self.ticks_in_chunk,
+            self.ticks_per_chunk,
+        );
         let residual = self.head.residual(&features).ok()?;
-        Some(Subgoal { dx_m: base_subgoal.dx_m + residual.dx_m, dy_m: base_subgoal.dy_m + residual.dy_m })
+        Some(Subgoal {
+            dx_m: base_subgoal.dx_m + residual.dx_m,
+            dy_m: base_subgoal.dy_m + residual.dy_m,
+        })
     }
 
     fn executed_intent(&self, out: &mut Vec<Point>) {
@@ -190,15 +251,25 @@ mod tests {
     use asyncshield_core::stamp::Stamp;
 
     /// Committed fixture (random weights, `fixtures/make_a2c2_fixture.py`): not a trained head.
-    const FIXTURE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/fixtures/a2c2_head_fixture.onnx");
-    const FIXTURE_WRONG_DIM: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/fixtures/a2c2_head_dim_154.onnx");
+    const FIXTURE: &str = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/fixtures/a2c2_head_fixture.onnx"
+    );
+    const FIXTURE_WRONG_DIM: &str = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/fixtures/a2c2_head_dim_154.onnx"
+    );
 
     #[test]
     fn head_loads_and_changes_the_naive_base_subgoal() {
         let mut a2c2 = A2c2::new("a2c2", ResidualHead::from_path(FIXTURE).unwrap());
         let mut naive = MethodKind::Naive.build();
-        let context =
-            MethodContext { chassis: Chassis::default(), control_period_s: 0.05, robot_radius_m: 0.3, vla_period_s: 1.0 / 3.0 };
+        let context = MethodContext {
+            chassis: Chassis::default(),
+            control_period_s: 0.05,
+            robot_radius_m: 0.3,
+            vla_period_s: 1.0 / 3.0,
+        };
         a2c2.reset(&context);
         naive.reset(&context);
         let ranges = [1.5f32; 144];
@@ -214,17 +285,35 @@ mod tests {
         let packet = WaypointPacket {
             id: 0,
             anchor: Stamp(0 * 1_000_000),
-            waypoints: (1..=8).map(|i| Point::new(0.25 * i as f64, 0.1 * i as f64)).collect(),
+            waypoints: (1..=8)
+                .map(|i| Point::new(0.25 * i as f64, 0.1 * i as f64))
+                .collect(),
         };
         let mut residuals = Vec::new();
         for (k, t_ms) in [0i64, 50, 100].into_iter().enumerate() {
-            let odometry = Odometry { stamp: Stamp(t_ms * 1_000_000), pose: pose(0.0, 0.0, 0.0), twist: Twist::default() };
-            let arrivals = if k == 0 { std::slice::from_ref(&packet) } else { &[] };
-            let input = TickInput { now: odometry.stamp, odometry: &odometry, scan: &scan, arrivals };
+            let odometry = Odometry {
+                stamp: Stamp(t_ms * 1_000_000),
+                pose: pose(0.0, 0.0, 0.0),
+                twist: Twist::default(),
+            };
+            let arrivals = if k == 0 {
+                std::slice::from_ref(&packet)
+            } else {
+                &[]
+            };
+            let input = TickInput {
+                now: odometry.stamp,
+                odometry: &odometry,
+                scan: &scan,
+                arrivals,
+            };
             let base = naive.tick(&input).unwrap();
             let corrected = a2c2.tick(&input).unwrap();
             let residual = (corrected.dx_m - base.dx_m, corrected.dy_m - base.dy_m);
-            assert!(residual.0.hypot(residual.1) > 1e-4, "the head changes the base: {residual:?}");
+            assert!(
+                residual.0.hypot(residual.1) > 1e-4,
+                "the head changes the base: {residual:?}"
+            );
             residuals.push(residual);
         }
         // Only the time-in-chunk feature changes between these ticks, and the head sees it.
@@ -237,6 +326,9 @@ mod tests {
         let err = ResidualHead::from_path(FIXTURE_WRONG_DIM).unwrap_err();
         assert!(matches!(err, HeadError::FeatureDim { .. }), "{err}");
         assert!(err.to_string().contains("154"), "{err}");
-        assert!(matches!(ResidualHead::from_path("/nonexistent.onnx"), Err(HeadError::Io { .. })));
+        assert!(matches!(
+            ResidualHead::from_path("/nonexistent.onnx"),
+            Err(HeadError::Io { .. })
+        ));
     }
 }

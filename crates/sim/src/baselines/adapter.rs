@@ -14,7 +14,9 @@
 use asyncshield_core::governor::GovernorConfig;
 use asyncshield_core::intent::IntentConfig;
 use asyncshield_core::math::Point;
-use asyncshield_core::observation::{LidarBins, LIDAR_BINS, ObservationConfig, lidar_bins, observation};
+use asyncshield_core::observation::{
+    LIDAR_BINS, LidarBins, ObservationConfig, lidar_bins, observation,
+};
 use asyncshield_core::policy::{LoadError, OnnxPolicy, Policy, Subgoal};
 
 use crate::method::{Anchoring, Method, MethodContext, PathFollower, TickInput};
@@ -38,10 +40,19 @@ impl Adapter {
     /// # Errors
     /// [`LoadError::MetadataMismatch`] when the model was trained for another look-ahead spacing than the
     /// core's 0.2 m.
-    pub fn new(name: &'static str, policy: OnnxPolicy, anchoring: Anchoring, with_governor: bool) -> Result<Self, LoadError> {
-        let observation_config =
-            ObservationConfig { lidar_max_range_m: policy.metadata().lidar_max_range_m, ..ObservationConfig::default() };
-        policy.metadata().check_runtime(&observation_config, &IntentConfig::default())?;
+    pub fn new(
+        name: &'static str,
+        policy: OnnxPolicy,
+        anchoring: Anchoring,
+        with_governor: bool,
+    ) -> Result<Self, LoadError> {
+        let observation_config = ObservationConfig {
+            lidar_max_range_m: policy.metadata().lidar_max_range_m,
+            ..ObservationConfig::default()
+        };
+        policy
+            .metadata()
+            .check_runtime(&observation_config, &IntentConfig::default())?;
         Ok(Self {
             name,
             follower: PathFollower::new(anchoring),
@@ -66,17 +77,22 @@ impl Method for Adapter {
 
     fn reset(&mut self, context: &MethodContext) {
         self.follower.reset();
-        self.observation_config =
-            self.observation_config.with_inflation_for(context.robot_radius_m, self.policy.metadata().trained_radius_m);
-        self.governor = self
-            .with_governor
-            .then(|| GovernorConfig { footprint_radius_m: context.robot_radius_m, ..GovernorConfig::default() });
+        self.observation_config = self.observation_config.with_inflation_for(
+            context.robot_radius_m,
+            self.policy.metadata().trained_radius_m,
+        );
+        self.governor = self.with_governor.then(|| GovernorConfig {
+            footprint_radius_m: context.robot_radius_m,
+            ..GovernorConfig::default()
+        });
     }
 
     fn tick(&mut self, input: &TickInput<'_>) -> Option<Subgoal> {
         let lookahead = self.follower.update(input.odometry, input.arrivals)?;
         lidar_bins(input.scan, &self.observation_config, &mut self.bins).ok()?;
-        self.policy.subgoal(&observation(&lookahead, &self.bins)).ok()
+        self.policy
+            .subgoal(&observation(&lookahead, &self.bins))
+            .ok()
     }
 
     fn executed_intent(&self, out: &mut Vec<Point>) {
@@ -100,7 +116,12 @@ mod tests {
     use asyncshield_core::stamp::Stamp;
 
     fn context(robot_radius_m: f64) -> MethodContext {
-        MethodContext { chassis: Chassis::default(), control_period_s: 0.05, robot_radius_m, vla_period_s: 1.0 / 3.0 }
+        MethodContext {
+            chassis: Chassis::default(),
+            control_period_s: 0.05,
+            robot_radius_m,
+            vla_period_s: 1.0 / 3.0,
+        }
     }
 
     #[test]
@@ -125,11 +146,24 @@ mod tests {
             ranges: &ranges,
             mount: Pose::identity(),
         };
-        let odometry = Odometry { stamp: Stamp(0 * 1_000_000), pose: pose(0.0, 0.0, 0.0), twist: Twist::default() };
-        let tick = |m: &mut Adapter, arrivals: &[WaypointPacket]| {
-            m.tick(&TickInput { now: odometry.stamp, odometry: &odometry, scan: &scan, arrivals })
+        let odometry = Odometry {
+            stamp: Stamp(0 * 1_000_000),
+            pose: pose(0.0, 0.0, 0.0),
+            twist: Twist::default(),
         };
-        assert_eq!(tick(&mut plain, &[]), None, "no intent yet: the shared stop fallback");
+        let tick = |m: &mut Adapter, arrivals: &[WaypointPacket]| {
+            m.tick(&TickInput {
+                now: odometry.stamp,
+                odometry: &odometry,
+                scan: &scan,
+                arrivals,
+            })
+        };
+        assert_eq!(
+            tick(&mut plain, &[]),
+            None,
+            "no intent yet: the shared stop fallback"
+        );
         let packet = WaypointPacket {
             id: 0,
             anchor: Stamp(0 * 1_000_000),
@@ -139,10 +173,22 @@ mod tests {
         assert!(subgoal.is_finite());
         // The same observation straight through the policy gives the same sub-goal.
         let mut bins = [0.0; 144];
-        lidar_bins(&scan, &ObservationConfig::default().with_inflation_for(0.5, trained_radius_m), &mut bins).unwrap();
+        lidar_bins(
+            &scan,
+            &ObservationConfig::default().with_inflation_for(0.5, trained_radius_m),
+            &mut bins,
+        )
+        .unwrap();
         let mut follower = PathFollower::new(Anchoring::PacketStamp);
         let look = follower
-            .update(&odometry, &[WaypointPacket { id: 0, anchor: Stamp(0 * 1_000_000), waypoints: (1..=8).map(|i| Point::new(0.25 * i as f64, 0.0)).collect() }])
+            .update(
+                &odometry,
+                &[WaypointPacket {
+                    id: 0,
+                    anchor: Stamp(0 * 1_000_000),
+                    waypoints: (1..=8).map(|i| Point::new(0.25 * i as f64, 0.0)).collect(),
+                }],
+            )
             .unwrap();
         assert_eq!(load().subgoal(&observation(&look, &bins)).unwrap(), subgoal);
     }

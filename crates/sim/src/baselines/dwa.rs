@@ -106,7 +106,10 @@ impl Arc {
             return (Point::new(self.v_mps * t_s, 0.0), heading);
         }
         let r = self.v_mps / self.omega_radps;
-        (Point::new(r * heading.sin(), r * (1.0 - heading.cos())), heading)
+        (
+            Point::new(r * heading.sin(), r * (1.0 - heading.cos())),
+            heading,
+        )
     }
 
     /// Smallest distance from `p` to the path the robot's centre sweeps.
@@ -126,7 +129,9 @@ impl Arc {
         let to_point = p.coords - centre;
         let start = -centre;
         // Angle from the start to the point around the centre, in the direction of travel.
-        let ahead_rad = (curvature.signum() * start.perp(&to_point)).atan2(start.dot(&to_point)).rem_euclid(TAU);
+        let ahead_rad = (curvature.signum() * start.perp(&to_point))
+            .atan2(start.dot(&to_point))
+            .rem_euclid(TAU);
         if ahead_rad <= sweep_rad {
             (to_point.norm() - radius_m).abs()
         } else {
@@ -190,7 +195,10 @@ pub struct Dwa {
 impl Dwa {
     /// A planner with `config`.
     pub fn new(config: DwaConfig) -> Self {
-        Self { config, near: Vec::new() }
+        Self {
+            config,
+            near: Vec::new(),
+        }
     }
 
     /// The best legal arc for a robot of `radius_m` moving at `(v, ω)`, over `path` (current ego frame)
@@ -211,13 +219,23 @@ impl Dwa {
         let v_lo = (v_mps - window.max_accel_mps2 * period_s).clamp(0.0, window.max_speed_mps);
         let v_hi = (v_mps + window.max_accel_mps2 * period_s).clamp(0.0, window.max_speed_mps);
         let w_step = window.max_yaw_accel_radps2 * period_s;
-        let w_lo = (omega_radps - w_step).clamp(-window.max_yaw_rate_radps, window.max_yaw_rate_radps);
-        let w_hi = (omega_radps + w_step).clamp(-window.max_yaw_rate_radps, window.max_yaw_rate_radps);
+        let w_lo =
+            (omega_radps - w_step).clamp(-window.max_yaw_rate_radps, window.max_yaw_rate_radps);
+        let w_hi =
+            (omega_radps + w_step).clamp(-window.max_yaw_rate_radps, window.max_yaw_rate_radps);
         let inflation_m = radius_m + c.inflation_margin_m;
         let reach_m = v_hi * c.sim_time_s + inflation_m;
         self.near.clear();
-        self.near.extend(hits.iter().filter(|p| p.coords.norm_squared() <= reach_m * reach_m && p.x.is_finite() && p.y.is_finite()));
-        let sample = |lo: f64, hi: f64, n: usize, k: usize| if n <= 1 { 0.5 * (lo + hi) } else { lo + (hi - lo) * k as f64 / (n - 1) as f64 };
+        self.near.extend(hits.iter().filter(|p| {
+            p.coords.norm_squared() <= reach_m * reach_m && p.x.is_finite() && p.y.is_finite()
+        }));
+        let sample = |lo: f64, hi: f64, n: usize, k: usize| {
+            if n <= 1 {
+                0.5 * (lo + hi)
+            } else {
+                lo + (hi - lo) * k as f64 / (n - 1) as f64
+            }
+        };
         let cells = |d: f64| d / c.cell_size_m;
         let mut best: Option<(f64, Arc)> = None;
         for i in 0..c.linear_samples {
@@ -228,7 +246,11 @@ impl Dwa {
                     let bound = v * window.max_curvature_per_m;
                     omega = omega.clamp(-bound, bound);
                 }
-                let arc = Arc { v_mps: v, omega_radps: omega, duration_s: c.sim_time_s };
+                let arc = Arc {
+                    v_mps: v,
+                    omega_radps: omega,
+                    duration_s: c.sim_time_s,
+                };
                 let mut nearest_end_m = f64::INFINITY;
                 let (end, heading) = arc.pose_at(c.sim_time_s);
                 let mut legal = true;
@@ -242,7 +264,8 @@ impl Dwa {
                 if !legal {
                     continue;
                 }
-                let forward = end + Vector::new(heading.cos(), heading.sin()) * c.forward_point_distance_m;
+                let forward =
+                    end + Vector::new(heading.cos(), heading.sin()) * c.forward_point_distance_m;
                 let to_path = |q: Point| distance_to_polyline_m(q, path).unwrap_or(0.0);
                 let obstacle = if nearest_end_m <= inflation_m {
                     MAX_INFLATION_COST * (-c.cost_scaling_factor * (nearest_end_m - radius_m)).exp()
@@ -266,8 +289,12 @@ impl Dwa {
     pub fn subgoal_for(&self, arc: &Arc) -> Subgoal {
         let g = self.config.gains;
         let heading = (arc.omega_radps / g.yaw_gain_per_s).clamp(-FRAC_PI_2 + 0.1, FRAC_PI_2 - 0.1);
-        let distance_m = (arc.v_mps / (g.speed_gain_per_s * heading.cos())).max(2.0 * g.arrive_radius_m);
-        Subgoal { dx_m: distance_m * heading.cos(), dy_m: distance_m * heading.sin() }
+        let distance_m =
+            (arc.v_mps / (g.speed_gain_per_s * heading.cos())).max(2.0 * g.arrive_radius_m);
+        Subgoal {
+            dx_m: distance_m * heading.cos(),
+            dy_m: distance_m * heading.sin(),
+        }
     }
 }
 
@@ -317,7 +344,15 @@ impl Method for DwaTracker {
         self.follower.current_path(&mut self.path);
         input.scan.hit_points_in_base(&mut self.hits).ok()?;
         let twist = input.odometry.twist;
-        let arc = self.dwa.choose(&self.path, &self.hits, self.radius_m, twist.vx_mps, twist.omega_radps, &self.window, self.period_s)?;
+        let arc = self.dwa.choose(
+            &self.path,
+            &self.hits,
+            self.radius_m,
+            twist.vx_mps,
+            twist.omega_radps,
+            &self.window,
+            self.period_s,
+        )?;
         Some(self.dwa.subgoal_for(&arc))
     }
 
@@ -338,7 +373,9 @@ mod tests {
 
     /// Dense sampling of the swept centre path: the independent check of the closed form.
     fn sampled_clearance(arc: &Arc, p: Point) -> f64 {
-        (0..=2000).map(|k| (arc.pose_at(arc.duration_s * k as f64 / 2000.0).0 - p).norm()).fold(f64::INFINITY, f64::min)
+        (0..=2000)
+            .map(|k| (arc.pose_at(arc.duration_s * k as f64 / 2000.0).0 - p).norm())
+            .fold(f64::INFINITY, f64::min)
     }
 
     proptest! {
@@ -373,31 +410,67 @@ mod tests {
         let path: Vec<Point> = (0..12).map(|i| Point::new(0.25 * i as f64, 0.0)).collect();
         let wall: Vec<Point> = (0..=6).map(|k| Point::new(0.8, 0.1 * k as f64)).collect();
         let mut dwa = Dwa::new(DwaConfig::default());
-        let straight = Arc { v_mps: 0.3, omega_radps: 0.0, duration_s: 1.7 };
+        let straight = Arc {
+            v_mps: 0.3,
+            omega_radps: 0.0,
+            duration_s: 1.7,
+        };
         assert!(wall.iter().any(|p| straight.distance_to(*p) < 0.3));
-        let arc = dwa.choose(&path, &wall, 0.3, 0.3, 0.0, &window(), 0.05).expect("a legal arc exists");
-        assert!(wall.iter().all(|p| sampled_clearance(&arc, *p) >= 0.3), "{arc:?}");
-        assert!(arc.omega_radps < 0.0, "veers right, away from the wall: {arc:?}");
+        let arc = dwa
+            .choose(&path, &wall, 0.3, 0.3, 0.0, &window(), 0.05)
+            .expect("a legal arc exists");
+        assert!(
+            wall.iter().all(|p| sampled_clearance(&arc, *p) >= 0.3),
+            "{arc:?}"
+        );
+        assert!(
+            arc.omega_radps < 0.0,
+            "veers right, away from the wall: {arc:?}"
+        );
         // With nothing in the way it follows the path at speed.
-        let free = dwa.choose(&path, &[], 0.3, 1.0, 0.0, &window(), 0.05).unwrap();
-        assert!(free.omega_radps.abs() < 1e-9 && free.v_mps > 0.9, "{free:?}");
+        let free = dwa
+            .choose(&path, &[], 0.3, 1.0, 0.0, &window(), 0.05)
+            .unwrap();
+        assert!(
+            free.omega_radps.abs() < 1e-9 && free.v_mps > 0.9,
+            "{free:?}"
+        );
         // Surrounded: no arc is legal.
-        let ring: Vec<Point> = (0..72).map(|k| {
-            let a = TAU * k as f64 / 72.0;
-            Point::new(0.32 * a.cos(), 0.32 * a.sin())
-        }).collect();
-        assert!(dwa.choose(&path, &ring, 0.3, 0.5, 0.0, &window(), 0.05).is_none());
+        let ring: Vec<Point> = (0..72)
+            .map(|k| {
+                let a = TAU * k as f64 / 72.0;
+                Point::new(0.32 * a.cos(), 0.32 * a.sin())
+            })
+            .collect();
+        assert!(
+            dwa.choose(&path, &ring, 0.3, 0.5, 0.0, &window(), 0.05)
+                .is_none()
+        );
     }
 
     #[test]
     fn subgoal_makes_the_shared_controller_command_the_arc() {
         let dwa = Dwa::new(DwaConfig::default());
         for (v, w) in [(0.6, 0.0), (0.5, 0.8), (0.8, -1.2)] {
-            let limits = UnicycleLimits { max_accel_mps2: 100.0, max_yaw_accel_radps2: 100.0, ..UnicycleLimits::default() };
-            let mut controller = Controller::new(Chassis::Unicycle(limits), TrackingGains::default());
-            let subgoal = dwa.subgoal_for(&Arc { v_mps: v, omega_radps: w, duration_s: 1.7 });
-            let Command::Unicycle { v_mps, omega_radps } = controller.command(subgoal, 0.05) else { unreachable!() };
-            assert!((v_mps - v).abs() < 1e-9 && (omega_radps - w).abs() < 1e-9, "({v}, {w}) → ({v_mps}, {omega_radps})");
+            let limits = UnicycleLimits {
+                max_accel_mps2: 100.0,
+                max_yaw_accel_radps2: 100.0,
+                ..UnicycleLimits::default()
+            };
+            let mut controller =
+                Controller::new(Chassis::Unicycle(limits), TrackingGains::default());
+            let subgoal = dwa.subgoal_for(&Arc {
+                v_mps: v,
+                omega_radps: w,
+                duration_s: 1.7,
+            });
+            let Command::Unicycle { v_mps, omega_radps } = controller.command(subgoal, 0.05) else {
+                unreachable!()
+            };
+            assert!(
+                (v_mps - v).abs() < 1e-9 && (omega_radps - w).abs() < 1e-9,
+                "({v}, {w}) → ({v_mps}, {omega_radps})"
+            );
         }
     }
 }

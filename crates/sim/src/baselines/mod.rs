@@ -159,12 +159,14 @@ impl MethodId {
     /// The model file the method needs, if any.
     pub fn model_path(self, models: &Models) -> Option<&Path> {
         match self {
-            MethodId::AsyncShield | MethodId::NoTemporalAlignment | MethodId::AsyncShieldGovernor => {
-                Some(&models.asyncshield)
-            }
+            MethodId::AsyncShield
+            | MethodId::NoTemporalAlignment
+            | MethodId::AsyncShieldGovernor => Some(&models.asyncshield),
             MethodId::NoSafety => Some(&models.no_safety),
             MethodId::A2c2 => Some(&models.a2c2_head),
-            MethodId::Rtc | MethodId::Naive | MethodId::NoRlAdapter | MethodId::Reprojection => None,
+            MethodId::Rtc | MethodId::Naive | MethodId::NoRlAdapter | MethodId::Reprojection => {
+                None
+            }
         }
     }
 
@@ -177,29 +179,40 @@ impl MethodId {
         if let Some(path) = self.model_path(models)
             && !path.exists()
         {
-            return Err(Unavailable::MissingModel { method: name, path: path.to_owned() });
+            return Err(Unavailable::MissingModel {
+                method: name,
+                path: path.to_owned(),
+            });
         }
         let adapter = |path: &Path, anchoring, with_governor| {
             asyncshield_core::policy::OnnxPolicy::from_path(path)
                 .and_then(|policy| adapter::Adapter::new(name, policy, anchoring, with_governor))
                 .map(|a| Box::new(a) as Box<dyn Method + Send>)
-                .map_err(|source| Unavailable::Policy { method: name, path: path.to_owned(), source })
+                .map_err(|source| Unavailable::Policy {
+                    method: name,
+                    path: path.to_owned(),
+                    source,
+                })
         };
         use crate::method::Anchoring::{Arrival, PacketStamp};
         Ok(match self {
             MethodId::Naive => MethodKind::Naive.build(),
             MethodId::Reprojection => MethodKind::Reprojection.build(),
             MethodId::Rtc => Box::new(rtc::RtcStitching::new(name)),
-            MethodId::NoRlAdapter => Box::new(dwa::DwaTracker::new(name, dwa::DwaConfig::default())),
+            MethodId::NoRlAdapter => {
+                Box::new(dwa::DwaTracker::new(name, dwa::DwaConfig::default()))
+            }
             MethodId::AsyncShield => adapter(&models.asyncshield, PacketStamp, false)?,
             MethodId::NoTemporalAlignment => adapter(&models.asyncshield, Arrival, false)?,
             MethodId::NoSafety => adapter(&models.no_safety, PacketStamp, false)?,
             MethodId::AsyncShieldGovernor => adapter(&models.asyncshield, PacketStamp, true)?,
             MethodId::A2c2 => {
-                let head = a2c2::ResidualHead::from_path(&models.a2c2_head).map_err(|source| Unavailable::Head {
-                    method: name,
-                    path: models.a2c2_head.clone(),
-                    source,
+                let head = a2c2::ResidualHead::from_path(&models.a2c2_head).map_err(|source| {
+                    Unavailable::Head {
+                        method: name,
+                        path: models.a2c2_head.clone(),
+                        source,
+                    }
                 })?;
                 Box::new(a2c2::A2c2::new(name, head))
             }
@@ -222,7 +235,10 @@ impl FromStr for MethodId {
     type Err = UnknownMethodId;
 
     fn from_str(s: &str) -> Result<Self, Self::Err> {
-        MethodId::ALL.into_iter().find(|k| k.cli_name() == s).ok_or_else(|| UnknownMethodId(s.to_owned()))
+        MethodId::ALL
+            .into_iter()
+            .find(|k| k.cli_name() == s)
+            .ok_or_else(|| UnknownMethodId(s.to_owned()))
     }
 }
 
@@ -243,7 +259,9 @@ mod tests {
         };
         for id in MethodId::ALL {
             match (id.model_path(&models), id.build(&models)) {
-                (Some(path), Err(e)) => assert!(e.to_string().contains(&path.display().to_string()), "{e}"),
+                (Some(path), Err(e)) => {
+                    assert!(e.to_string().contains(&path.display().to_string()), "{e}")
+                }
                 (None, Ok(method)) => assert!(!method.name().is_empty()),
                 (path, built) => panic!("{id}: {path:?} / {:?}", built.err()),
             }

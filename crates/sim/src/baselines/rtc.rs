@@ -58,9 +58,21 @@ pub struct Schedule {
 impl Schedule {
     /// The schedule of a chunk stamped `anchor`, arriving at `arrival`, after a chunk stamped
     /// `previous_anchor`, with step duration `step_s`.
-    pub fn from_stamps(anchor: Stamp, arrival: Stamp, previous_anchor: Stamp, step_s: f64, horizon: usize) -> Self {
-        let steps = |later: Stamp, earlier: Stamp| ((later - earlier).as_secs_f64() / step_s).round().max(0.0) as usize;
-        Self { delay_steps: steps(arrival, anchor), execution_steps: steps(anchor, previous_anchor), horizon }
+    pub fn from_stamps(
+        anchor: Stamp,
+        arrival: Stamp,
+        previous_anchor: Stamp,
+        step_s: f64,
+        horizon: usize,
+    ) -> Self {
+        let steps = |later: Stamp, earlier: Stamp| {
+            ((later - earlier).as_secs_f64() / step_s).round().max(0.0) as usize
+        };
+        Self {
+            delay_steps: steps(arrival, anchor),
+            execution_steps: steps(anchor, previous_anchor),
+            horizon,
+        }
     }
 }
 
@@ -103,7 +115,13 @@ impl RtcStitching {
     fn stitch(&mut self, now: Stamp, pose: &Pose, packet: &WaypointPacket) {
         let new = &packet.waypoints;
         let finite = new.iter().all(|p| p.x.is_finite() && p.y.is_finite());
-        if new.is_empty() || !finite || self.chunk.as_ref().is_some_and(|c| packet.anchor < c.anchor) {
+        if new.is_empty()
+            || !finite
+            || self
+                .chunk
+                .as_ref()
+                .is_some_and(|c| packet.anchor < c.anchor)
+        {
             return;
         }
         let length_m: f64 = new
@@ -120,27 +138,40 @@ impl RtcStitching {
         }
         let step_s = spacing_m / self.reference_speed_mps;
         let previous_anchor = self.chunk.as_ref().map_or(packet.anchor, |c| c.anchor);
-        let schedule = Schedule::from_stamps(packet.anchor, now, previous_anchor, step_s, new.len());
+        let schedule =
+            Schedule::from_stamps(packet.anchor, now, previous_anchor, step_s, new.len());
         self.scratch.clear();
         if let Some(previous) = &self.chunk {
             let to_current = pose.inverse() * previous.arrival_pose;
-            self.scratch.extend(previous.points.iter().map(|p| to_current * p));
+            self.scratch
+                .extend(previous.points.iter().map(|p| to_current * p));
         }
         let points: Vec<Point> = new
             .iter()
             .enumerate()
-            .map(|(i, fresh)| match self.scratch.get(i + schedule.execution_steps) {
-                Some(old) => {
-                    let w = mask_weight(i, schedule.delay_steps, schedule.execution_steps, schedule.horizon);
-                    Point::from(old.coords * w + fresh.coords * (1.0 - w))
-                }
-                None => *fresh,
-            })
+            .map(
+                |(i, fresh)| match self.scratch.get(i + schedule.execution_steps) {
+                    Some(old) => {
+                        let w = mask_weight(
+                            i,
+                            schedule.delay_steps,
+                            schedule.execution_steps,
+                            schedule.horizon,
+                        );
+                        Point::from(old.coords * w + fresh.coords * (1.0 - w))
+                    }
+                    None => *fresh,
+                },
+            )
             .collect();
         let start = schedule.delay_steps.min(points.len() - 1);
         // The points are finite and bounded in number, so this cannot be refused.
         self.intent = Intent::new(now, *pose, &points[start..], &self.config).ok();
-        self.chunk = Some(Chunk { anchor: packet.anchor, arrival_pose: *pose, points });
+        self.chunk = Some(Chunk {
+            anchor: packet.anchor,
+            arrival_pose: *pose,
+            points,
+        });
     }
 }
 
@@ -161,9 +192,15 @@ impl Method for RtcStitching {
         for packet in input.arrivals {
             self.stitch(input.now, &input.odometry.pose, packet);
         }
-        let lookahead = self.intent.as_mut()?.lookahead(&self.current_pose, self.config.spacing_m);
+        let lookahead = self
+            .intent
+            .as_mut()?
+            .lookahead(&self.current_pose, self.config.spacing_m);
         let target = lookahead.points[PURE_PURSUIT_LOOKAHEAD_INDEX];
-        Some(Subgoal { dx_m: target.x, dy_m: target.y })
+        Some(Subgoal {
+            dx_m: target.x,
+            dy_m: target.y,
+        })
     }
 
     fn executed_intent(&self, out: &mut Vec<Point>) {
@@ -185,21 +222,41 @@ mod tests {
     #[test]
     fn mask_weights_match_rtc_formula() {
         // H = 10, s = 3, d = 2; reference values computed independently (Python, math.exp).
-        let expected = [1.0, 1.0, 0.630_948_053_915_162_2, 0.367_706_090_800_639_4, 0.188_770_334_399_072_8,
-            0.076_745_738_782_730_17, 0.017_591_255_972_668_34, 0.0, 0.0, 0.0];
+        let expected = [
+            1.0,
+            1.0,
+            0.630_948_053_915_162_2,
+            0.367_706_090_800_639_4,
+            0.188_770_334_399_072_8,
+            0.076_745_738_782_730_17,
+            0.017_591_255_972_668_34,
+            0.0,
+            0.0,
+            0.0,
+        ];
         for (i, w) in expected.iter().enumerate() {
-            assert!((mask_weight(i, 2, 3, 10) - w).abs() < 1e-12, "i = {i}: {} vs {w}", mask_weight(i, 2, 3, 10));
+            assert!(
+                (mask_weight(i, 2, 3, 10) - w).abs() < 1e-12,
+                "i = {i}: {} vs {w}",
+                mask_weight(i, 2, 3, 10)
+            );
         }
         // The weights never increase along the chunk.
         let weights: Vec<f64> = (0..10).map(|i| mask_weight(i, 4, 1, 10)).collect();
         assert!(weights.windows(2).all(|w| w[0] >= w[1]), "{weights:?}");
         // No overlap: only the frozen prefix.
-        assert_eq!((0..6).map(|i| mask_weight(i, 3, 8, 10)).collect::<Vec<_>>(), [1.0, 1.0, 1.0, 0.0, 0.0, 0.0]);
+        assert_eq!(
+            (0..6).map(|i| mask_weight(i, 3, 8, 10)).collect::<Vec<_>>(),
+            [1.0, 1.0, 1.0, 0.0, 0.0, 0.0]
+        );
     }
 
     fn context() -> MethodContext {
         MethodContext {
-            chassis: Chassis::Unicycle(UnicycleLimits { max_speed_mps: 1.0, ..UnicycleLimits::default() }),
+            chassis: Chassis::Unicycle(UnicycleLimits {
+                max_speed_mps: 1.0,
+                ..UnicycleLimits::default()
+            }),
             control_period_s: 0.05,
             robot_radius_m: 0.3,
             vla_period_s: 1.0 / 3.0,
@@ -217,8 +274,17 @@ mod tests {
             ranges: &ranges,
             mount: Pose::identity(),
         };
-        let odometry = Odometry { stamp: Stamp(now_ms * 1_000_000), pose: pose(0.0, 0.0, 0.0), twist: Twist::default() };
-        rtc.tick(&TickInput { now: odometry.stamp, odometry: &odometry, scan: &scan, arrivals })
+        let odometry = Odometry {
+            stamp: Stamp(now_ms * 1_000_000),
+            pose: pose(0.0, 0.0, 0.0),
+            twist: Twist::default(),
+        };
+        rtc.tick(&TickInput {
+            now: odometry.stamp,
+            odometry: &odometry,
+            scan: &scan,
+            arrivals,
+        })
     }
 
     fn straight(anchor_ms: i64, y_m: f64) -> WaypointPacket {
@@ -233,18 +299,39 @@ mod tests {
     fn delay_skip_comes_from_stamps_not_ticks() {
         // Δt = 0.25 m / 1 m/s = 0.25 s. Both packets arrive on the very first tick after their capture tick
         // count would suggest nothing elapsed; only the stamps differ.
-        for (anchor_ms, arrival_ms, skipped) in [(1000, 1000, 0), (1000, 1500, 2), (1000, 1760, 3)] {
+        for (anchor_ms, arrival_ms, skipped) in [(1000, 1000, 0), (1000, 1500, 2), (1000, 1760, 3)]
+        {
             let mut rtc = RtcStitching::new("rtc");
             rtc.reset(&context());
             tick(&mut rtc, arrival_ms, &[straight(anchor_ms, 0.0)]).unwrap();
             let mut path = Vec::new();
             rtc.executed_intent(&mut path);
             // The robot origin, then the chunk from waypoint `skipped` on.
-            assert_eq!(path.len(), 1 + 10 - skipped, "arrival {arrival_ms}: {path:?}");
-            assert!((path[1].x - 0.25 * (skipped + 1) as f64).abs() < 1e-12, "{path:?}");
+            assert_eq!(
+                path.len(),
+                1 + 10 - skipped,
+                "arrival {arrival_ms}: {path:?}"
+            );
+            assert!(
+                (path[1].x - 0.25 * (skipped + 1) as f64).abs() < 1e-12,
+                "{path:?}"
+            );
         }
-        let schedule = Schedule::from_stamps(Stamp(1000 * 1_000_000), Stamp(1500 * 1_000_000), Stamp(500 * 1_000_000), 0.25, 10);
-        assert_eq!(schedule, Schedule { delay_steps: 2, execution_steps: 2, horizon: 10 });
+        let schedule = Schedule::from_stamps(
+            Stamp(1000 * 1_000_000),
+            Stamp(1500 * 1_000_000),
+            Stamp(500 * 1_000_000),
+            0.25,
+            10,
+        );
+        assert_eq!(
+            schedule,
+            Schedule {
+                delay_steps: 2,
+                execution_steps: 2,
+                horizon: 10
+            }
+        );
     }
 
     #[test]
@@ -258,9 +345,16 @@ mod tests {
         for (i, p) in chunk.points.iter().enumerate() {
             let w = mask_weight(i, 2, 2, 10);
             // Previous waypoint i + 2 is at x = 0.25·(i + 3), y = 0 (the robot has not moved).
-            let expected_x = if i + 2 < 10 { w * 0.25 * (i + 3) as f64 + (1.0 - w) * 0.25 * (i + 1) as f64 } else { 0.25 * (i + 1) as f64 };
+            let expected_x = if i + 2 < 10 {
+                w * 0.25 * (i + 3) as f64 + (1.0 - w) * 0.25 * (i + 1) as f64
+            } else {
+                0.25 * (i + 1) as f64
+            };
             let expected_y = if i + 2 < 10 { 1.0 - w } else { 1.0 };
-            assert!((p.x - expected_x).abs() < 1e-12 && (p.y - expected_y).abs() < 1e-12, "{i}: {p:?}");
+            assert!(
+                (p.x - expected_x).abs() < 1e-12 && (p.y - expected_y).abs() < 1e-12,
+                "{i}: {p:?}"
+            );
         }
         // An older packet arriving late does not replace the executed chunk.
         tick(&mut rtc, 1100, &[straight(100, -5.0)]);
