@@ -133,7 +133,7 @@ impl RtcStitching {
             })
             .sum();
         let spacing_m = length_m / new.len() as f64;
-        if !(spacing_m > 0.0) {
+        if spacing_m.is_nan() || spacing_m <= 0.0 {
             return;
         }
         let step_s = spacing_m / self.reference_speed_mps;

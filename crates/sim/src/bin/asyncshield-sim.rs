@@ -155,6 +155,12 @@ fn run(scenario: &Scenario, args: &RunArgs) -> anyhow::Result<()> {
     } else {
         ProgressBar::hidden()
     };
+    // Output folders are created, so `--plot out/ep.png` works on a fresh checkout.
+    for template in args.plot.iter().chain(&args.mcap) {
+        if let Some(dir) = template.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        }
+    }
     let mut summaries: Vec<EpisodeSummary> = Vec::new();
     for seed in first..first + args.episodes {
         let mut method = args.method.build();
