@@ -607,7 +607,7 @@ mod tests {
         let mut ended = 0;
         for _ in 0..1200 {
             // Drive every world into something: full speed straight ahead.
-            let actions = vec![1.0, 0.0].repeat(n);
+            let actions = [1.0, 0.0].repeat(n);
             big.step(
                 &actions,
                 &mut obs,

@@ -284,7 +284,7 @@ mod tests {
         };
         let packet = WaypointPacket {
             id: 0,
-            anchor: Stamp(0 * 1_000_000),
+            anchor: Stamp(0),
             waypoints: (1..=8)
                 .map(|i| Point::new(0.25 * i as f64, 0.1 * i as f64))
                 .collect(),

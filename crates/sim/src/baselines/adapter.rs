@@ -147,7 +147,7 @@ mod tests {
             mount: Pose::identity(),
         };
         let odometry = Odometry {
-            stamp: Stamp(0 * 1_000_000),
+            stamp: Stamp(0),
             pose: pose(0.0, 0.0, 0.0),
             twist: Twist::default(),
         };
@@ -166,7 +166,7 @@ mod tests {
         );
         let packet = WaypointPacket {
             id: 0,
-            anchor: Stamp(0 * 1_000_000),
+            anchor: Stamp(0),
             waypoints: (1..=8).map(|i| Point::new(0.25 * i as f64, 0.0)).collect(),
         };
         let subgoal = tick(&mut plain, &[packet]).expect("a policy sub-goal");
@@ -185,7 +185,7 @@ mod tests {
                 &odometry,
                 &[WaypointPacket {
                     id: 0,
-                    anchor: Stamp(0 * 1_000_000),
+                    anchor: Stamp(0),
                     waypoints: (1..=8).map(|i| Point::new(0.25 * i as f64, 0.0)).collect(),
                 }],
             )
