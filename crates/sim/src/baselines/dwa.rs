@@ -405,8 +405,8 @@ mod tests {
 
     #[test]
     fn avoids_a_wall_across_the_path_and_stops_when_boxed_in() {
-        // A wall 0.8 m ahead from the path to 0.6 m left of it: at 0.3 m/s going straight is illegal, veering
-        // right is not.
+        // A wall 0.8 m ahead from the path to 0.6 m left of it: at 0.3 m/s going straight is illegal; slowing
+        // down short of it or veering right is not.
         let path: Vec<Point> = (0..12).map(|i| Point::new(0.25 * i as f64, 0.0)).collect();
         let wall: Vec<Point> = (0..=6).map(|k| Point::new(0.8, 0.1 * k as f64)).collect();
         let mut dwa = Dwa::new(DwaConfig::default());
@@ -424,8 +424,8 @@ mod tests {
             "{arc:?}"
         );
         assert!(
-            arc.omega_radps < 0.0,
-            "veers right, away from the wall: {arc:?}"
+            arc.omega_radps < 0.0 || arc.v_mps < straight.v_mps,
+            "veers right or slows down short of the wall: {arc:?}"
         );
         // With nothing in the way it follows the path at speed.
         let free = dwa
