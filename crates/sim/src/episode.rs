@@ -11,7 +11,7 @@
 //!    checking the footprint for collision after every sub-step.
 //!
 //! The episode ends with success when the true position is within `goal_radius_m` of the goal, with failure on
-//! collision, or with a time-out after `time_limit_s` (constants: [`MetricConstants`], one place for all of
+//! collision, or with a time-out after `time_limit_s` (constants: [`MetricConstants`](asyncshield_core::metrics::MetricConstants), one place for all of
 //! them). Metrics are taken per tick on the ground truth: CTE against the VLA's latest *generated* intent in
 //! the world frame and clearance of the footprint to the nearest wall or obstacle (core metrics).
 //!
