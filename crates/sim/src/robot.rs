@@ -2,12 +2,19 @@
 //!
 //! The policy must not learn one robot's dynamics, so every episode draws its own actuator: a first-order
 //! lag `τ`, acceleration and velocity limits, velocity-dependent Gaussian noise and an angular bias. Per
-//! axis and per control period the executed velocity follows the paper's Eq. 6 after acceleration limiting:
+//! axis the command first passes the acceleration constraint, a ramp `u` that moves towards the command by
+//! at most `a_max·dt` per step, and the executed velocity then follows it through the paper's Eq. 6 lag:
 //!
 //! ```text
-//! u      = v_prev + clip(v_cmd − v_prev, ±a_max·dt)          (acceleration limit)
-//! v_act  = clip(τ·u + (1 − τ)·v_prev + η,  ±v_max),   η ~ N(0, (σ·|u|)²)
+//! u_k    = u_{k−1} + clip(clip(v_cmd, ±v_max) − u_{k−1}, ±a_max·dt)   (acceleration constraint)
+//! v_act  = clip(τ·u_k + (1 − τ)·v_act + η,  ±v_max),   η ~ N(0, (σ·|u_k|)²)
 //! ```
+//!
+//! The ramp is its own state: limiting the command against the *lagged* velocity instead would make the
+//! effective acceleration `τ·a_max` and let it shrink with the number of physics sub-steps. Without noise
+//! a ramp-limited input keeps the lag's output within `a_max` too (`|Δv| ≤ τ(|e| + a_max·dt)` with the
+//! tracking error `|e| ≤ (1 − τ)/τ · a_max·dt`), so the executed velocity respects both limits. `τ` is per
+//! nominal control period and rescaled for other step lengths, so sub-stepping does not change the dynamics.
 //!
 //! The angular bias `b_ω` is added to the executed yaw rate. Ground truth integrates the executed twist
 //! exactly (SE(2) exponential); odometry integrates what the wheels report (optionally with scale errors and
@@ -235,6 +242,8 @@ pub struct Robot {
     params: ActuatorParams,
     /// The chassis limits after the episode's scaling.
     limits: Chassis,
+    /// The command after the acceleration constraint, the lag's input.
+    ramped: Executed,
     executed: Executed,
     ground_truth: Pose,
     odometry: Odometry,
@@ -286,6 +295,7 @@ impl Robot {
             spec,
             params,
             limits,
+            ramped: executed,
             executed,
             ground_truth: start,
             odometry: Odometry {
@@ -372,41 +382,32 @@ impl Robot {
     }
 
     fn actuate(&mut self, command: &Command, dt_s: f64) {
+        self.ramped = ramp(self.ramped, command, &self.limits, dt_s);
         let p = self.params;
         // Same time constant at any step length: (1 − τ_dt) = (1 − τ)^(dt / nominal).
         let tau = 1.0 - (1.0 - p.lag_tau).powf(dt_s / p.nominal_period_s);
         let sigma = p.noise_sigma;
         let rng = &mut self.noise_rng;
-        let mut lag = |previous: f64, stepped: f64, max: f64| {
-            let noise: f64 = if sigma > 0.0 {
-                rng.sample::<f64, _>(StandardNormal) * sigma * stepped.abs()
+        let mut lag = |previous: f64, ramped: f64| -> f64 {
+            let noise = if sigma > 0.0 {
+                rng.sample::<f64, _>(StandardNormal) * sigma * ramped.abs()
             } else {
                 0.0
             };
-            (tau * stepped + (1.0 - tau) * previous + noise).clamp(-max, max)
+            tau * ramped + (1.0 - tau) * previous + noise
         };
-        let towards = |previous: f64, target: f64, max_step: f64| {
-            previous + (target - previous).clamp(-max_step, max_step)
-        };
-        self.executed = match (self.executed, *command, self.limits) {
+        self.executed = match (self.executed, self.ramped, self.limits) {
             (
                 Executed::Unicycle { v_mps, omega_radps },
-                Command::Unicycle {
-                    v_mps: v_cmd,
-                    omega_radps: w_cmd,
+                Executed::Unicycle {
+                    v_mps: v_ramp,
+                    omega_radps: w_ramp,
                 },
                 Chassis::Unicycle(l),
             ) => Executed::Unicycle {
-                v_mps: lag(
-                    v_mps,
-                    towards(v_mps, v_cmd, l.max_accel_mps2 * dt_s),
-                    l.max_speed_mps,
-                ),
-                omega_radps: lag(
-                    omega_radps,
-                    towards(omega_radps, w_cmd, l.max_yaw_accel_radps2 * dt_s),
-                    l.max_yaw_rate_radps,
-                ),
+                v_mps: lag(v_mps, v_ramp).clamp(-l.max_speed_mps, l.max_speed_mps),
+                omega_radps: lag(omega_radps, w_ramp)
+                    .clamp(-l.max_yaw_rate_radps, l.max_yaw_rate_radps),
             },
             (
                 Executed::Holonomic {
@@ -414,38 +415,19 @@ impl Robot {
                     vy_mps,
                     omega_radps,
                 },
-                Command::Holonomic {
-                    vx_mps: x_cmd,
-                    vy_mps: y_cmd,
-                    omega_radps: w_cmd,
+                Executed::Holonomic {
+                    vx_mps: x_ramp,
+                    vy_mps: y_ramp,
+                    omega_radps: w_ramp,
                 },
                 Chassis::Holonomic(l),
             ) => {
-                // The acceleration limit bounds the change of the planar velocity vector.
-                let (dx, dy) = (x_cmd - vx_mps, y_cmd - vy_mps);
-                let change = dx.hypot(dy);
-                let allowed = l.max_accel_mps2 * dt_s;
-                let k = if change > allowed {
-                    allowed / change
-                } else {
-                    1.0
-                };
-                let (mut x, mut y) = (
-                    lag(vx_mps, vx_mps + k * dx, l.max_speed_mps),
-                    lag(vy_mps, vy_mps + k * dy, l.max_speed_mps),
-                );
-                let speed = x.hypot(y);
-                if speed > l.max_speed_mps {
-                    (x, y) = (x * l.max_speed_mps / speed, y * l.max_speed_mps / speed);
-                }
+                let (x, y) = clamp_norm(lag(vx_mps, x_ramp), lag(vy_mps, y_ramp), l.max_speed_mps);
                 Executed::Holonomic {
                     vx_mps: x,
                     vy_mps: y,
-                    omega_radps: lag(
-                        omega_radps,
-                        towards(omega_radps, w_cmd, l.max_yaw_accel_radps2 * dt_s),
-                        l.max_yaw_rate_radps,
-                    ),
+                    omega_radps: lag(omega_radps, w_ramp)
+                        .clamp(-l.max_yaw_rate_radps, l.max_yaw_rate_radps),
                 }
             }
             (
@@ -453,31 +435,18 @@ impl Robot {
                     v_mps,
                     steering_rad,
                 },
-                Command::Ackermann {
-                    v_mps: v_cmd,
-                    steering_rad: s_cmd,
-                    ..
+                Executed::Ackermann {
+                    v_mps: v_ramp,
+                    steering_rad: steer_ramp,
                 },
                 Chassis::Ackermann(l),
-            ) => {
-                let max_steer = l.max_steering_rad();
-                let steer = towards(
-                    steering_rad,
-                    s_cmd.clamp(-max_steer, max_steer),
-                    l.max_steering_rate_radps * dt_s,
-                );
-                Executed::Ackermann {
-                    v_mps: lag(
-                        v_mps,
-                        towards(v_mps, v_cmd, l.max_accel_mps2 * dt_s),
-                        l.max_speed_mps,
-                    ),
-                    // The steering servo lags like the drive but carries no velocity noise.
-                    steering_rad: (tau * steer + (1.0 - tau) * steering_rad)
-                        .clamp(-max_steer, max_steer),
-                }
-            }
-            _ => unreachable!("apply only passes commands of the robot's own chassis"),
+            ) => Executed::Ackermann {
+                v_mps: lag(v_mps, v_ramp).clamp(-l.max_speed_mps, l.max_speed_mps),
+                // The steering servo lags like the drive but carries no velocity noise.
+                steering_rad: (tau * steer_ramp + (1.0 - tau) * steering_rad)
+                    .clamp(-l.max_steering_rad(), l.max_steering_rad()),
+            },
+            _ => unreachable!("the ramp and the actuator state are of the robot's own chassis"),
         };
     }
 
@@ -518,6 +487,93 @@ impl Robot {
                 unreachable!("Ackermann state only exists on an Ackermann chassis")
             }
         }
+    }
+}
+
+/// The acceleration constraint: the command ramps from the previous ramped command towards `command`
+/// (clipped to the velocity limits) by at most the acceleration limit times `dt_s`.
+fn ramp(previous: Executed, command: &Command, limits: &Chassis, dt_s: f64) -> Executed {
+    let towards = |from: f64, to: f64, max_step: f64| from + (to - from).clamp(-max_step, max_step);
+    match (previous, *command, *limits) {
+        (
+            Executed::Unicycle { v_mps, omega_radps },
+            Command::Unicycle {
+                v_mps: v_cmd,
+                omega_radps: w_cmd,
+            },
+            Chassis::Unicycle(l),
+        ) => Executed::Unicycle {
+            v_mps: towards(
+                v_mps,
+                v_cmd.clamp(-l.max_speed_mps, l.max_speed_mps),
+                l.max_accel_mps2 * dt_s,
+            ),
+            omega_radps: towards(
+                omega_radps,
+                w_cmd.clamp(-l.max_yaw_rate_radps, l.max_yaw_rate_radps),
+                l.max_yaw_accel_radps2 * dt_s,
+            ),
+        },
+        (
+            Executed::Holonomic {
+                vx_mps,
+                vy_mps,
+                omega_radps,
+            },
+            Command::Holonomic {
+                vx_mps: x_cmd,
+                vy_mps: y_cmd,
+                omega_radps: w_cmd,
+            },
+            Chassis::Holonomic(l),
+        ) => {
+            // The acceleration limit bounds the change of the planar velocity vector.
+            let (x_cmd, y_cmd) = clamp_norm(x_cmd, y_cmd, l.max_speed_mps);
+            let (dx, dy) = clamp_norm(x_cmd - vx_mps, y_cmd - vy_mps, l.max_accel_mps2 * dt_s);
+            Executed::Holonomic {
+                vx_mps: vx_mps + dx,
+                vy_mps: vy_mps + dy,
+                omega_radps: towards(
+                    omega_radps,
+                    w_cmd.clamp(-l.max_yaw_rate_radps, l.max_yaw_rate_radps),
+                    l.max_yaw_accel_radps2 * dt_s,
+                ),
+            }
+        }
+        (
+            Executed::Ackermann {
+                v_mps,
+                steering_rad,
+            },
+            Command::Ackermann {
+                v_mps: v_cmd,
+                steering_rad: s_cmd,
+                ..
+            },
+            Chassis::Ackermann(l),
+        ) => Executed::Ackermann {
+            v_mps: towards(
+                v_mps,
+                v_cmd.clamp(-l.max_speed_mps, l.max_speed_mps),
+                l.max_accel_mps2 * dt_s,
+            ),
+            steering_rad: towards(
+                steering_rad,
+                s_cmd.clamp(-l.max_steering_rad(), l.max_steering_rad()),
+                l.max_steering_rate_radps * dt_s,
+            ),
+        },
+        _ => unreachable!("apply only passes commands of the robot's own chassis"),
+    }
+}
+
+/// `(x, y)` scaled down to norm `max` if it is longer.
+fn clamp_norm(x: f64, y: f64, max: f64) -> (f64, f64) {
+    let norm = x.hypot(y);
+    if norm > max {
+        (x * max / norm, y * max / norm)
+    } else {
+        (x, y)
     }
 }
 
@@ -760,6 +816,46 @@ mod tests {
             assert_relative_eq!(coarse.executed_twist().vx_mps, expected, epsilon = 1e-12);
             assert_relative_eq!(fine.executed_twist().vx_mps, expected, epsilon = 1e-12);
         }
+    }
+
+    #[test]
+    fn acceleration_limit_is_reached_at_any_step_length() {
+        // Limiting against the lagged velocity would accelerate at τ·a_max, and slower with more sub-steps.
+        let params = ActuatorParams {
+            lag_tau: 0.2,
+            accel_limit_scale: 1.0,
+            velocity_limit_scale: 1.0,
+            noise_sigma: 0.0,
+            angular_bias_radps: 0.0,
+            nominal_period_s: 0.05,
+        };
+        let make = || {
+            Robot::new(
+                spec(ChassisKind::Unicycle, Variant::A),
+                params,
+                OdometryConfig::default(),
+                Pose::identity(),
+                0,
+            )
+        };
+        let (mut coarse, mut fine) = (make(), make());
+        let Chassis::Unicycle(l) = *coarse.limits() else {
+            unreachable!()
+        };
+        let command = Command::Unicycle {
+            v_mps: l.max_speed_mps,
+            omega_radps: 0.0,
+        };
+        // The ramp needs v_max / a_max = 1 s; the lag's time constant is 0.05 / −ln 0.8 ≈ 0.22 s.
+        for _ in 0..30 {
+            coarse.apply(&command, 0.05).unwrap();
+            for _ in 0..4 {
+                fine.apply(&command, 0.0125).unwrap();
+            }
+        }
+        let (v_coarse, v_fine) = (coarse.executed_twist().vx_mps, fine.executed_twist().vx_mps);
+        assert!(v_coarse > 0.95 * l.max_speed_mps, "{v_coarse}");
+        assert!((v_coarse - v_fine).abs() < 0.01, "{v_coarse} vs {v_fine}");
     }
 
     #[test]

@@ -717,12 +717,11 @@ mod tests {
     }
 
     #[test]
-    #[ignore = "known failure (issue 4 open): seed 0 capture 7 emits a path touching an obstacle; undiagnosed"]
     fn plans_are_collision_free_against_the_world_at_t_a() {
         let disc = Footprint::circle(RADIUS_M).unwrap();
         let mut complete = 0;
         let mut plans = 0;
-        for seed in 0..12 {
+        for seed in 0..60 {
             let mut world = World::generate(&WorldConfig::paper_eval(), seed).unwrap();
             let mut vla = VlaEmulator::new(&VlaConfig::default(), &world, RADIUS_M, seed).unwrap();
             let mut rng = ChaCha8Rng::seed_from_u64(seed + 1000);
