@@ -86,7 +86,7 @@ fn world(c: &mut Criterion) {
             let n = scenes.len();
             let (world, _) = &mut scenes[i % n];
             i += 1;
-            world.step(0.05);
+            world.step(0.05, None);
         })
     });
     let grids: Vec<(OccupancyGrid, Point, Point)> = scenes

@@ -428,7 +428,8 @@ impl Episode {
         for _ in 0..substeps {
             // The controller's commands are finite and of this chassis; a refusal would execute a stop.
             let _ = self.robot.robot.apply(&command, h);
-            self.world.step(h);
+            let centre = Point::from(self.robot.robot.ground_truth().translation.vector);
+            self.world.step(h, Some(centre));
             if self
                 .world
                 .footprint_collides(&self.robot.footprint, &self.robot.robot.ground_truth())

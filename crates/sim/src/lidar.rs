@@ -466,7 +466,7 @@ mod tests {
         for seed in 0..30 {
             let mut world = World::generate(&WorldConfig::paper_train(), seed).unwrap();
             for _ in 0..20 {
-                world.step(0.25);
+                world.step(0.25, None);
                 let base = pose(
                     rng.random_range(0.1..9.9),
                     rng.random_range(0.1..9.9),

@@ -76,6 +76,11 @@ pub struct StepRecord {
     pub events: Vec<PacketEvent>,
     /// Poses of the dynamic obstacles, in [`EpisodeTrace::obstacles`] order.
     pub dynamic_obstacles: Vec<PoseRecord>,
+    /// Moves the dynamic obstacles have declined so far to yield to the robot ([`World::yields`]); obstacle
+    /// motion is the same for every method until the first yield.
+    ///
+    /// [`World::yields`]: crate::world::World::yields
+    pub obstacle_yields: u64,
 }
 
 /// One convex part of an obstacle outline, in the obstacle's body frame.
@@ -176,28 +181,6 @@ impl EpisodeTrace {
     /// The trace as JSON bytes (the determinism contract compares these).
     pub fn to_json_bytes(&self) -> Vec<u8> {
         serde_json::to_vec(self).expect("traces serialise")
-    }
-
-    /// The parts of the trace that no method can influence: dynamic obstacle poses per tick and the
-    /// network's decision for each packet (arrival delay or drop), as JSON bytes.
-    pub fn world_trace(&self) -> Vec<u8> {
-        let obstacles: Vec<&Vec<PoseRecord>> =
-            self.steps.iter().map(|s| &s.dynamic_obstacles).collect();
-        let network: Vec<(u64, Option<i64>, Option<&str>)> = self
-            .steps
-            .iter()
-            .flat_map(|s| &s.events)
-            .filter_map(|e| match *e {
-                PacketEvent::Sent {
-                    id,
-                    arrival_ns,
-                    dropped_by,
-                    ..
-                } => Some((id, arrival_ns, dropped_by)),
-                PacketEvent::Arrived { .. } => None,
-            })
-            .collect();
-        serde_json::to_vec(&(obstacles, network)).expect("traces serialise")
     }
 }
 
@@ -341,6 +324,7 @@ fn drive(episode: &mut Episode, method: &mut dyn Method, mut trace: Option<&mut 
                 .filter(|o| o.is_dynamic())
                 .map(|o| PoseRecord::from(&o.pose()))
                 .collect(),
+            obstacle_yields: episode.world().yields(),
         };
         let report = episode.advance(subgoal);
         let twist = report.command.twist();
@@ -396,8 +380,15 @@ mod tests {
                 record_episode(&scenario, seed, MethodKind::Reprojection.build().as_mut()).unwrap();
             assert_eq!(naive.obstacles, aligned.obstacles);
             assert_eq!((naive.start, naive.goal), (aligned.start, aligned.goal));
-            // Episodes may end at different ticks; the shared prefix must agree exactly.
-            let common = naive.steps.len().min(aligned.steps.len());
+            // Episodes may end at different ticks, and obstacles that yield to a robot follow that robot's
+            // path: up to the first yield in either episode, the shared prefix must agree exactly.
+            let unyielded = |t: &EpisodeTrace| {
+                t.steps
+                    .iter()
+                    .position(|s| s.obstacle_yields > 0)
+                    .unwrap_or(t.steps.len())
+            };
+            let common = unyielded(&naive).min(unyielded(&aligned));
             assert!(
                 common > 20,
                 "seed {seed}: episodes too short to compare ({common} ticks)"

@@ -727,7 +727,7 @@ mod tests {
             let mut rng = ChaCha8Rng::seed_from_u64(seed + 1000);
             for capture in 0..8 {
                 // Robot somewhere free (not only at the start), obstacles wherever their walk took them.
-                world.step(0.7);
+                world.step(0.7, None);
                 let robot = loop {
                     let p = pose(
                         rng.random_range(0.5..9.5),

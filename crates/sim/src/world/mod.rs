@@ -91,6 +91,17 @@ pub struct WorldConfig {
     pub feasibility_margin_m: f64,
     /// Layouts tried before giving up.
     pub max_attempts: usize,
+    /// Whether dynamic obstacles yield to the robot: a move that would bring an obstacle closer than
+    /// `robot_radius_m + dynamic_yield_distance_m` to the robot's centre is not taken, and the obstacle turns
+    /// around. Without it a random walk runs over a robot standing still: with the paper's sizes and speeds a
+    /// robot that never moves is hit in 56 % (`paper-eval-ideal`) to 66 % (`paper-train`) of its episodes, so
+    /// no method could do better than that and every collision count would be mostly the world's doing. With
+    /// it, every contact is the robot's own motion into an obstacle. `false` is the literal random walk.
+    pub dynamic_yield_to_robot: bool,
+    /// Distance dynamic obstacles keep from the robot's circumscribed disc when they yield, metres. 0.4 m is
+    /// `R_safe` of the cost (paper Eq. 5, 0.3 m) plus 0.1 m for LiDAR noise, so a yielding obstacle alone does
+    /// not make a robot standing still pay a cost.
+    pub dynamic_yield_distance_m: f64,
 }
 
 impl Default for WorldConfig {
@@ -113,6 +124,8 @@ impl Default for WorldConfig {
             feasibility_resolution_m: 0.2,
             feasibility_margin_m: 0.15,
             max_attempts: 500,
+            dynamic_yield_to_robot: true,
+            dynamic_yield_distance_m: 0.4,
         }
     }
 }
@@ -192,6 +205,7 @@ impl WorldConfig {
             ("min_start_goal_distance_m", self.min_start_goal_distance_m),
             ("start_heading_spread_rad", self.start_heading_spread_rad),
             ("feasibility_margin_m", self.feasibility_margin_m),
+            ("dynamic_yield_distance_m", self.dynamic_yield_distance_m),
         ] {
             if !non_negative(value) {
                 return bad(key, "must be non-negative and finite");
@@ -446,6 +460,7 @@ pub struct World {
     obstacles: Vec<Obstacle>,
     motion_rng: ChaCha8Rng,
     time_s: f64,
+    yields: u64,
 }
 
 impl World {
@@ -506,6 +521,7 @@ impl World {
                 obstacles,
                 motion_rng,
                 time_s: 0.0,
+                yields: 0,
             });
         }
         Err(WorldError::NoFeasibleLayout {
@@ -539,6 +555,7 @@ impl World {
             obstacles,
             motion_rng: stream(seed, Stream::ObstacleMotion),
             time_s: 0.0,
+            yields: 0,
         }
     }
 
@@ -572,29 +589,45 @@ impl World {
         self.time_s
     }
 
-    /// Advances the dynamic obstacles by `dt_s` seconds (in sub-steps of at most 50 ms).
+    /// How many moves dynamic obstacles have declined so far to yield to the robot.
+    pub fn yields(&self) -> u64 {
+        self.yields
+    }
+
+    /// Advances the dynamic obstacles by `dt_s` seconds (in sub-steps of at most 50 ms), with the robot's
+    /// centre at `robot` (`None`: no robot in the world).
     ///
     /// Each obstacle moves along its heading at its speed while heading and body turn at its turn rate;
     /// speed and turn rate are redrawn at the end of every segment. A move that would leave the map or touch
     /// a static obstacle is not taken: the obstacle stays and picks a new random heading, so it is never
-    /// inside a wall or a static obstacle. Dynamic obstacles ignore the robot and each other.
-    pub fn step(&mut self, dt_s: f64) {
+    /// inside a wall or a static obstacle. With [`WorldConfig::dynamic_yield_to_robot`], a move towards the
+    /// robot that would come within its yield distance is not taken either, and the obstacle turns around
+    /// (deterministically, so a yield never shifts the other obstacles' random numbers: until an obstacle
+    /// yields, obstacle motion is the same whatever the robot does). Dynamic obstacles ignore each other.
+    pub fn step(&mut self, dt_s: f64, robot: Option<Point>) {
         if !(dt_s.is_finite() && dt_s > 0.0) {
             return;
         }
         let substeps = (dt_s / 0.05).ceil().max(1.0);
         let h = dt_s / substeps;
+        let keep_out = robot
+            .filter(|_| self.config.dynamic_yield_to_robot)
+            .map(|centre| Disc {
+                x: centre.x,
+                y: centre.y,
+                r: self.config.robot_radius_m + self.config.dynamic_yield_distance_m,
+            });
         for _ in 0..substeps as usize {
             for index in 0..self.obstacles.len() {
                 if self.obstacles[index].walk.is_some() {
-                    self.step_obstacle(index, h);
+                    self.step_obstacle(index, h, keep_out);
                 }
             }
             self.time_s += h;
         }
     }
 
-    fn step_obstacle(&mut self, index: usize, dt_s: f64) {
+    fn step_obstacle(&mut self, index: usize, dt_s: f64, keep_out: Option<Disc>) {
         let config = &self.config;
         let rng = &mut self.motion_rng;
         let obstacle = &mut self.obstacles[index];
@@ -612,6 +645,16 @@ impl World {
             obstacle.pose.rotation.angle() + walk.turn_rate_rps * dt_s,
         );
         let previous = obstacle.pose;
+        // Distance to the robot before the move, only where the move could matter (bounding discs).
+        let robot_distance = |o: &Obstacle, keep_out: &Disc| {
+            let centre = Point::new(keep_out.x, keep_out.y);
+            if o.bound().distance_to(&centre) > keep_out.r {
+                f64::INFINITY
+            } else {
+                o.distance_to_point(&centre)
+            }
+        };
+        let before_m = keep_out.map(|k| robot_distance(obstacle, &k));
         obstacle.set_pose(next);
         let blocked = !self.bounds.contains_obstacle(&self.obstacles[index])
             || self
@@ -619,11 +662,20 @@ impl World {
                 .iter()
                 .filter(|o| o.walk.is_none())
                 .any(|o| o.intersects(&self.obstacles[index]));
+        let yields = !blocked
+            && keep_out.zip(before_m).is_some_and(|(k, before_m)| {
+                let after_m = robot_distance(&self.obstacles[index], &k);
+                after_m < k.r && after_m < before_m
+            });
         let obstacle = &mut self.obstacles[index];
         if blocked {
             // Blocked moves are rare; re-placing the old pose is cheaper than keeping a copy every step.
             obstacle.set_pose(previous);
             walk.heading_rad = rng_heading(&mut self.motion_rng);
+        } else if yields {
+            obstacle.set_pose(previous);
+            walk.heading_rad = normalize_yaw(heading + PI);
+            self.yields += 1;
         } else {
             walk.heading_rad = normalize_yaw(heading);
         }

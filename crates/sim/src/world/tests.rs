@@ -198,7 +198,7 @@ fn dynamic_obstacles_move_within_limits_and_never_enter_walls_or_statics() {
         let mut travelled = vec![0.0; start.len()];
         for _ in 0..1200 {
             let before: Vec<Pose> = world.obstacles().iter().map(Obstacle::pose).collect();
-            world.step(dt_s);
+            world.step(dt_s, None);
             for (i, o) in world.obstacles().iter().enumerate() {
                 let moved = (o.pose().translation.vector - before[i].translation.vector).norm();
                 travelled[i] += moved;
@@ -238,7 +238,7 @@ fn generation_and_motion_are_deterministic_per_seed() {
         let mut world = World::generate(&WorldConfig::paper_eval(), seed).unwrap();
         let mut poses = Vec::new();
         for _ in 0..200 {
-            world.step(0.05);
+            world.step(0.05, None);
             poses.extend(world.obstacles().iter().map(|o| o.pose()));
         }
         (world.start(), world.goal(), poses)
@@ -248,7 +248,7 @@ fn generation_and_motion_are_deterministic_per_seed() {
     // A snapshot is independent of the world it was taken from.
     let mut world = World::generate(&WorldConfig::paper_eval(), 3).unwrap();
     let snapshot = world.clone();
-    world.step(1.0);
+    world.step(1.0, None);
     let poses = |w: &World| w.obstacles().iter().map(Obstacle::pose).collect::<Vec<_>>();
     assert_ne!(poses(&snapshot), poses(&world));
     assert_eq!(snapshot.time_s(), 0.0);
@@ -311,4 +311,51 @@ fn rectangle_footprint_respects_its_heading_and_offset() {
     assert!(world.footprint_collides(&car, &pose(4.35, 5.0, PI / 2.0)));
     // A corner in the wall.
     assert!(world.footprint_collides(&car, &pose(0.45, 5.0, PI / 4.0 + PI)));
+}
+
+/// A 0.5 m cylinder starting at (2, 5) and walking straight east at 1 m/s into a robot standing at (5, 5).
+fn obstacle_walking_at_a_robot(yield_to_robot: bool) -> World {
+    let config = WorldConfig {
+        dynamic_yield_to_robot: yield_to_robot,
+        ..WorldConfig::default()
+    };
+    let walk = RandomWalk {
+        heading_rad: 0.0,
+        speed_mps: 1.0,
+        turn_rate_rps: 0.0,
+        segment_left_s: 100.0,
+    };
+    let obstacle = Obstacle::new(Arc::new(Shape::cylinder(0.5).unwrap()), pose(2.0, 5.0, 0.0));
+    World::from_parts(
+        config,
+        pose(5.0, 5.0, 0.0),
+        Point::new(9.0, 9.0),
+        vec![(obstacle, Some(walk))],
+        0,
+    )
+}
+
+#[test]
+fn dynamic_obstacles_yield_to_the_robot_unless_told_not_to() {
+    let robot_at = Point::new(5.0, 5.0);
+    let footprint = Footprint::circle(WorldConfig::default().robot_radius_m).unwrap();
+    let closest = |yield_to_robot| {
+        let mut world = obstacle_walking_at_a_robot(yield_to_robot);
+        let mut closest_m = f64::INFINITY;
+        for _ in 0..100 {
+            world.step(0.05, Some(robot_at));
+            closest_m = closest_m.min(world.clearance_m(&footprint, &pose(5.0, 5.0, 0.0)));
+        }
+        (closest_m, world.yields())
+    };
+    // Yielding: it stops short of the robot's disc by the yield distance (0.4 m), then turns back.
+    let (clearance_m, yields) = closest(true);
+    assert!(yields >= 1);
+    assert!(
+        (0.4 - 1e-6..0.45).contains(&clearance_m),
+        "closest approach {clearance_m} m: must stop within one 5 cm step outside the 0.4 m yield distance"
+    );
+    // The literal random walk runs the standing robot over.
+    let (clearance_m, yields) = closest(false);
+    assert_eq!((clearance_m, yields), (0.0, 0));
 }
