@@ -49,7 +49,10 @@ pub struct VlaConfig {
     /// Cell size of the planning grid, m.
     pub grid_resolution_m: f64,
     /// Clearance the plan keeps beyond the robot's circumscribed radius, m. Must exceed half a cell diagonal
-    /// so that free cells guarantee a collision-free path (cells are tested at their centres).
+    /// so that free cells guarantee a collision-free path (cells are tested at their centres). 0.3 m is the
+    /// cost's `R_safe` (paper Eq. 5): a fresh intent tracked exactly costs nothing, so every cost the adapter
+    /// pays comes from staleness or its own choices (measured on `paper-eval-ideal`, 100 episodes: pure
+    /// pursuit's RER falls from 7.6 % at 0.1 m to 4.1 % at 0.3 m, SR 36 % → 35 %).
     pub margin_m: f64,
     /// The search never leaves this disc around the robot, m.
     pub search_radius_m: f64,
@@ -71,7 +74,7 @@ impl Default for VlaConfig {
             horizon_m: 2.5,
             spacing_m: 0.25,
             grid_resolution_m: 0.1,
-            margin_m: 0.1,
+            margin_m: 0.3,
             search_radius_m: 4.0,
             max_expansions: 4000,
             waypoint_noise_m: 0.0,
