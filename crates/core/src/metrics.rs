@@ -28,6 +28,14 @@ pub struct MetricConstants {
     pub w_cte: f64,
     /// `w_smooth` of the reward (Eq. 2), per metre of sub-goal change.
     pub w_smooth: f64,
+    /// Reward added on the step that reaches the goal (ours; Eq. 2 has no terminal term). Eq. 2 pays per
+    /// step whatever the robot's speed, and reaching the goal ends the stream, so without it a policy learns
+    /// to dawdle: measured, PPO-Lagrangian on Eq. 2 alone timed out in ≈ 90 % of training episodes with
+    /// 1–4 % success. 50 exceeds the discounted flow a dawdling robot could still collect
+    /// (≈ 0.25 per step / (1 − γ) = 25 at γ = 0.99), so finishing always pays.
+    pub goal_bonus: f64,
+    /// What `a` of the flow term `a·τ̂` is (see [`FlowSource`]).
+    pub flow_source: FlowSource,
     /// Success radius around the goal, m. 0.3 m: one robot radius.
     pub goal_radius_m: f64,
     /// Episode time limit, s. 30 s: the paper's TTGs are 8–10 s on a 10 m map; 3× leaves room for detours
@@ -46,11 +54,25 @@ impl Default for MetricConstants {
             w_flow: 1.0,
             w_cte: 0.5,
             w_smooth: 0.1,
+            goal_bonus: 50.0,
+            flow_source: FlowSource::Action,
             goal_radius_m: 0.3,
             time_limit_s: 30.0,
             collision_clearance_m: 0.0,
         }
     }
+}
+
+/// The vector `a` of the reward's flow term `w_flow·(a·τ̂)`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FlowSource {
+    /// The action (the sub-goal, m), as paper Eq. 2 writes it.
+    #[default]
+    Action,
+    /// The robot's executed velocity over the step, m/s (ego frame after the step): progress actually made
+    /// along the intent, which a sub-goal the controller does not follow cannot fake.
+    Motion,
 }
 
 /// Distance from `point` to the segment `a`–`b` (a degenerate segment is its endpoint).
@@ -84,12 +106,14 @@ pub fn distance_to_polyline_m(point: Point, polyline: &[Point]) -> Option<f64> {
     }
 }
 
-/// Reward (Eq. 2): `w_flow·(a·τ̂) − w_cte·tanh(d_cte) − w_smooth·‖a − a_prev‖`.
+/// Reward (Eq. 2): `w_flow·(a·τ̂) − w_cte·tanh(d_cte) − w_smooth·‖action − a_prev‖`, with `a = flow`
+/// (the action itself, or the executed velocity: [`FlowSource`]).
 ///
 /// The first look-ahead segment runs from the robot's projection onto the path to the first look-ahead
 /// point; `τ̂` is its unit tangent (zero at the end of the path) and `d_cte` its Eq. 3–4 distance.
 pub fn reward(
     constants: &MetricConstants,
+    flow: Subgoal,
     action: Subgoal,
     previous_action: Subgoal,
     lookahead: &Lookahead,
@@ -98,7 +122,7 @@ pub fn reward(
     let segment = p1 - p0;
     let length_m = segment.norm();
     let flow = if length_m > 0.0 {
-        (action.dx_m * segment.x + action.dy_m * segment.y) / length_m
+        (flow.dx_m * segment.x + flow.dy_m * segment.y) / length_m
     } else {
         0.0
     };
@@ -327,10 +351,10 @@ mod tests {
             dx_m: 0.5,
             dy_m: 0.0,
         };
-        assert_relative_eq!(reward(&c, forward, forward, &on), 0.5);
+        assert_relative_eq!(reward(&c, forward, forward, forward, &on), 0.5);
         let off = straight_lookahead(0.4);
         assert_relative_eq!(
-            reward(&c, forward, forward, &off),
+            reward(&c, forward, forward, forward, &off),
             0.5 - 0.5 * 0.4f64.tanh(),
             epsilon = 1e-12
         );
@@ -339,7 +363,7 @@ mod tests {
             dy_m: 0.3,
         };
         assert_relative_eq!(
-            reward(&c, back, forward, &on),
+            reward(&c, back, back, forward, &on),
             -0.1 * (0.25f64 + 0.09).sqrt(),
             epsilon = 1e-12
         );
@@ -348,7 +372,7 @@ mod tests {
             points: [Point::new(1.0, 0.0); LOOKAHEAD_POINTS],
         };
         assert_relative_eq!(
-            reward(&c, forward, forward, &end),
+            reward(&c, forward, forward, forward, &end),
             -0.5 * 1.0f64.tanh(),
             epsilon = 1e-12
         );

@@ -4,7 +4,7 @@
 //! robot, from the same core code: the latest packet re-projected with the odometry pose buffer (paper Eq. 1)
 //! and resampled to 5 points at 0.2 m, followed by the 144 LiDAR bins (observation v1). Its action is the
 //! universal sub-goal `(dx, dy)` in metres, executed by the shared chassis controller. Reward is core's paper
-//! Eq. 2 and cost core's Eq. 5, both evaluated on the state the action led to; before the first packet the
+//! Eq. 2 (plus `goal_bonus` on the step that reaches the goal) and cost core's Eq. 5, both evaluated on the state the action led to; before the first packet the
 //! look-ahead points are all zero (the robot's origin: "no intent").
 //!
 //! [`VecEnv`] steps N independent worlds into caller-provided slices with Gymnasium's same-step autoreset, for
@@ -13,7 +13,7 @@
 use asyncshield_core::controller::Twist;
 use asyncshield_core::intent::{Intent, IntentConfig, Lookahead};
 use asyncshield_core::math::{Point, Pose};
-use asyncshield_core::metrics::{Outcome, cost, reward};
+use asyncshield_core::metrics::{FlowSource, Outcome, cost, reward};
 use asyncshield_core::observation::{
     LidarBins, OBS_LEN, Observation, ObservationConfig, lidar_bins, observation,
 };
@@ -205,10 +205,35 @@ impl Env {
     /// Applies `action` (`dx, dy`, metres, ego frame). After the episode ended, call [`Self::reset`].
     pub fn step(&mut self, action: [f32; 2]) -> StepOutput {
         let action = sanitise(action);
+        let before = self.episode.odometry().pose;
         let report = self.episode.advance(Some(action));
         let obs = self.observe();
         let constants = self.episode.scenario().metrics;
-        let reward = reward(&constants, action, self.previous_action, &self.lookahead);
+        let flow = match constants.flow_source {
+            FlowSource::Action => action,
+            FlowSource::Motion => {
+                // Displacement over the tick in the ego frame after it, per second.
+                let after = self.episode.odometry().pose;
+                let moved = after.inverse_transform_point(&Point::from(before.translation.vector));
+                let dt_s = self.episode.scenario().control_period_s();
+                Subgoal {
+                    dx_m: -moved.x / dt_s,
+                    dy_m: -moved.y / dt_s,
+                }
+            }
+        };
+        let bonus = if report.outcome == Some(Outcome::Success) {
+            constants.goal_bonus
+        } else {
+            0.0
+        };
+        let reward = reward(
+            &constants,
+            flow,
+            action,
+            self.previous_action,
+            &self.lookahead,
+        ) + bonus;
         let clearance_m = f64::from(self.bins.iter().copied().fold(f32::INFINITY, f32::min))
             - self.trained_radius_m;
         let cost = cost(&constants, clearance_m);

@@ -1,0 +1,64 @@
+//! Training throughput of the simulator: environment steps per second, resets included, on one thread.
+//!
+//! One iteration steps 16 `paper-train` worlds once (the trainer's default `num_envs`) through
+//! [`VecEnv::step`] with same-step autoreset, so world generation, the A* feasibility check, the VLA
+//! emulator's planning, the network link, 144-beam LiDAR, observation, reward and cost are all in the number.
+//! The actions follow the observation's pure-pursuit look-ahead point (pure pursuit on the re-projected intent), so
+//! episodes end the way a competent policy's do — at the goal, in a collision or at the time limit — and the
+//! reset rate is realistic. steps/s = 16 / (time per iteration).
+//!
+//! Run: `cargo bench --bench sim_env`.
+
+use asyncshield::sim::env::{OBSERVATION_LEN, VecEnv};
+use asyncshield::sim::method::PURE_PURSUIT_LOOKAHEAD_INDEX;
+use asyncshield::sim::scenario::Scenario;
+use criterion::{Criterion, Throughput, criterion_group, criterion_main};
+use std::hint::black_box;
+
+const WORLDS: usize = 16;
+
+/// Index of the pure-pursuit look-ahead point's x in the observation (points come first, `x, y` interleaved).
+const PURSUIT_X: usize = 2 * PURE_PURSUIT_LOOKAHEAD_INDEX;
+
+fn vec_env_step(c: &mut Criterion) {
+    let scenario = Scenario::preset("paper-train").expect("the paper-train preset loads");
+    let mut env = VecEnv::new(scenario, WORLDS).expect("16 paper-train worlds");
+    let mut obs = vec![0.0f32; WORLDS * OBSERVATION_LEN];
+    let mut final_obs = obs.clone();
+    let (mut reward, mut cost, mut clearance) = (
+        vec![0.0f32; WORLDS],
+        vec![0.0f32; WORLDS],
+        vec![0.0f32; WORLDS],
+    );
+    let (mut terminated, mut truncated) = (vec![false; WORLDS], vec![false; WORLDS]);
+    let mut actions = vec![0.0f32; 2 * WORLDS];
+    env.reset(0, &mut obs);
+
+    let mut group = c.benchmark_group("vec_env");
+    group.throughput(Throughput::Elements(WORLDS as u64));
+    group.bench_function("step_16_worlds_with_autoreset/paper_train", |b| {
+        b.iter(|| {
+            for (action, world_obs) in actions
+                .chunks_exact_mut(2)
+                .zip(obs.chunks_exact(OBSERVATION_LEN))
+            {
+                action.copy_from_slice(&world_obs[PURSUIT_X..PURSUIT_X + 2]);
+            }
+            env.step(
+                &actions,
+                &mut obs,
+                &mut reward,
+                &mut cost,
+                &mut terminated,
+                &mut truncated,
+                &mut final_obs,
+                &mut clearance,
+            );
+            black_box(reward[0])
+        })
+    });
+    group.finish();
+}
+
+criterion_group!(benches, vec_env_step);
+criterion_main!(benches);
