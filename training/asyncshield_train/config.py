@@ -33,6 +33,10 @@ class ModelConfig:
     hidden_sizes: list[int] = field(default_factory=lambda: [64, 64])
     activation: str = "tanh"
     init_log_std: float = -0.5
+    # The sub-goal is a correction added to the re-projected intent's last look-ahead point (what
+    # re-projection + pure pursuit would execute) instead of a sub-goal from scratch, so training starts
+    # from a policy that tracks the intent and learns where to deviate from it.
+    residual_on_lookahead: bool = True
 
 
 @dataclass

@@ -1,6 +1,7 @@
 """ONNX export of the deterministic adapter: `obs f32[1,154]` in, `subgoal f32[1,2]` metres out.
 
-The graph holds the whole deployed function — `squash(MLP(clip((obs − mean)/std, ±clip)))`, with the radial
+The graph holds the whole deployed function — `squash(MLP(clip((obs − mean)/std, ±clip)))` (added to the
+observation's last look-ahead point and clipped to the sub-goal disc for residual policies), with the radial
 tanh squash of `networks.squash` and the scaling to metres — so the contract is physical units (DESIGN §4.3),
 plus the `asyncshield.*` metadata the core loader checks.
 
@@ -68,8 +69,30 @@ def build_model(bundle: dict) -> onnx.ModelProto:
         helper.make_node("Tanh", ["u_norm"], ["u_norm_tanh"]),
         helper.make_node("Div", ["u_norm_tanh", "u_norm"], ["radial_gain"]),
         helper.make_node("Mul", [u, "radial_gain"], ["squashed"]),
-        helper.make_node("Mul", ["squashed", "subgoal_max_m"], [OUTPUT_NAME]),
     ]
+    residual_index = bundle.get("residual_index")
+    if residual_index is None:
+        nodes.append(helper.make_node("Mul", ["squashed", "subgoal_max_m"], [OUTPUT_NAME]))
+    else:
+        # networks.subgoal: the look-ahead point plus the correction, scaled back onto the R-disc beyond it.
+        inits += [
+            numpy_helper.from_array(np.array([residual_index], np.int64), "target_start"),
+            numpy_helper.from_array(np.array([residual_index + 2], np.int64), "target_end"),
+            numpy_helper.from_array(np.array([1], np.int64), "target_axis"),
+            numpy_helper.from_array(np.array(1.0, np.float32), "one"),
+        ]
+        nodes += [
+            helper.make_node("Mul", ["squashed", "subgoal_max_m"], ["correction"]),
+            helper.make_node("Slice", [INPUT_NAME, "target_start", "target_end", "target_axis"], ["target"]),
+            helper.make_node("Add", ["target", "correction"], ["summed"]),
+            helper.make_node("Mul", ["summed", "summed"], ["s_sq"]),
+            helper.make_node("MatMul", ["s_sq", "ones"], ["s_sq_sum"]),
+            helper.make_node("Add", ["s_sq_sum", "eps_sq"], ["s_sq_sum_eps"]),
+            helper.make_node("Sqrt", ["s_sq_sum_eps"], ["s_norm"]),
+            helper.make_node("Div", ["subgoal_max_m", "s_norm"], ["s_room"]),
+            helper.make_node("Min", ["one", "s_room"], ["s_gain"]),
+            helper.make_node("Mul", ["summed", "s_gain"], [OUTPUT_NAME]),
+        ]
     graph = helper.make_graph(
         nodes,
         "asyncshield_adapter",
@@ -92,7 +115,9 @@ def reference_subgoal(bundle: dict, obs: np.ndarray) -> np.ndarray:
     obs = np.asarray(obs, np.float32)
     obs_n = np.clip((obs - np.asarray(bundle["obs_mean"], np.float32)) / np.asarray(bundle["obs_std"], np.float32),
                     -bundle["obs_clip"], bundle["obs_clip"])
-    return deterministic_subgoal(bundle["actor"], obs_n, bundle["activation"], bundle["subgoal_max_m"])
+    return deterministic_subgoal(
+        bundle["actor"], obs, obs_n, bundle["activation"], bundle["subgoal_max_m"], bundle.get("residual_index")
+    )
 
 
 def onnxruntime_subgoal(path: Path, obs: np.ndarray) -> np.ndarray:

@@ -73,7 +73,27 @@ def squash(u, subgoal_max_m: float, xp=np):
     return subgoal_max_m * xp.tanh(norm) / norm * u
 
 
-def deterministic_subgoal(actor: dict, obs_n: np.ndarray, activation: str, subgoal_max_m: float) -> np.ndarray:
-    """What the exported graph computes after normalisation: the squashed mean action."""
+# Observation index of the last look-ahead point's x (points come first, x and y interleaved): the point
+# re-projection + pure pursuit drives to (the simulator's PURE_PURSUIT_LOOKAHEAD_INDEX = 4).
+LOOKAHEAD_TARGET_INDEX = 8
+
+
+def subgoal(u, obs, subgoal_max_m: float, residual_index: int | None, xp=np):
+    """The deployed action for pre-squash `u` and raw observations `obs`: `squash(u)`, plus, when
+    `residual_index` is set, the look-ahead point `obs[residual_index : residual_index + 2]`, the sum scaled
+    back onto the `subgoal_max_m` disc when beyond it (as the simulator clips actions). The ONNX graph computes
+    the same expression."""
+    s = squash(u, subgoal_max_m, xp)
+    if residual_index is None:
+        return s
+    s = obs[..., residual_index : residual_index + 2] + s
+    norm = xp.sqrt(xp.sum(s * s, axis=-1, keepdims=True) + SQUASH_EPS**2)
+    return s * xp.minimum(np.float32(1.0), subgoal_max_m / norm)
+
+
+def deterministic_subgoal(
+    actor: dict, obs: np.ndarray, obs_n: np.ndarray, activation: str, subgoal_max_m: float, residual_index: int | None
+) -> np.ndarray:
+    """What the exported graph computes: the mean action through `subgoal`."""
     mean = np.asarray(mlp(actor["mlp"], jnp.asarray(obs_n, jnp.float32), activation), np.float32)
-    return squash(mean, np.float32(subgoal_max_m)).astype(np.float32)
+    return subgoal(mean, np.asarray(obs, np.float32), np.float32(subgoal_max_m), residual_index).astype(np.float32)

@@ -24,7 +24,7 @@ from tqdm import tqdm
 from . import checkpoint
 from .config import TrainConfig, load_config
 from .logs import RunLog, plot_learning_curves
-from .networks import squash
+from .networks import LOOKAHEAD_TARGET_INDEX, subgoal
 from .normalizer import RunningNormalizer
 from .ppo_lag import (
     Batch,
@@ -59,6 +59,7 @@ class Trainer:
         self.env = env_factory(cfg)
         self.obs_dim, self.act_dim = self.env.obs_dim, self.env.act_dim
         self.subgoal_max_m = float(self.env.subgoal_max_m)
+        self.residual_index = LOOKAHEAD_TARGET_INDEX if cfg.model.residual_on_lookahead else None
         key = jax.random.PRNGKey(cfg.run.seed)
         key, init_key = jax.random.split(key)
         self.key = key
@@ -125,6 +126,7 @@ class Trainer:
             "obs_std": self.norm.std,
             "obs_clip": float(self.norm.clip),
             "subgoal_max_m": self.subgoal_max_m,
+            "residual_index": self.residual_index,
             "metadata": dict(self.env.metadata),
             "config": self.cfg.to_dict(),
             "env_steps": self.env_steps,
@@ -145,7 +147,7 @@ class Trainer:
             obs_n = self.norm.normalize(self.obs)
             u, logp, v_r, v_c, self.key = act_fn(self.params, obs_n, self.key, activation)
             u, logp, v_r, v_c = jax.device_get((u, logp, v_r, v_c))
-            action = squash(u, np.float32(self.subgoal_max_m)).astype(np.float32)
+            action = subgoal(u, self.obs, np.float32(self.subgoal_max_m), self.residual_index).astype(np.float32)
             obs, reward, cost, terminated, truncated, info = self.env.step(action)
             buf_obs[t], buf_u[t] = obs_n, u
             buf["logp"][t], buf["v_r"][t], buf["v_c"][t] = logp, v_r, v_c

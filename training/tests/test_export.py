@@ -75,3 +75,26 @@ def test_fixture_holds_trainer_outputs(bundle, tmp_path):
     data = json.loads(fixture.read_text())
     np.testing.assert_array_equal(np.array(data["outputs"], np.float32), reference_subgoal(bundle, obs))
     np.testing.assert_array_equal(np.array(data["inputs"], np.float32), obs)
+
+
+@pytest.mark.parametrize("residual_index", [None, 8])
+def test_both_action_forms_match_the_trainer(bundle, tmp_path, residual_index):
+    b = dict(bundle, residual_index=residual_index)
+    path = tmp_path / "policy.onnx"
+    export_onnx(b, path)
+    obs = observations(64)
+    np.testing.assert_allclose(onnxruntime_subgoal(path, obs), reference_subgoal(b, obs), atol=1e-5)
+
+
+def test_a_residual_policy_with_zero_correction_drives_to_the_last_lookahead_point(bundle, tmp_path):
+    actor = {"mlp": [dict(layer) for layer in bundle["actor"]["mlp"]], "log_std": bundle["actor"]["log_std"]}
+    actor["mlp"][-1] = {"w": np.zeros_like(actor["mlp"][-1]["w"]), "b": np.zeros_like(actor["mlp"][-1]["b"])}
+    b = dict(bundle, actor=actor, residual_index=8)
+    path = tmp_path / "policy.onnx"
+    export_onnx(b, path)
+    obs = observations(64)
+    target = obs[:, 8:10]
+    norms = np.linalg.norm(target, axis=1, keepdims=True)
+    expected = target * np.minimum(1.0, b["subgoal_max_m"] / norms)  # scaled back onto the sub-goal disc
+    np.testing.assert_allclose(onnxruntime_subgoal(path, obs), expected, atol=1e-5)
+    assert (norms > b["subgoal_max_m"]).any() and (norms < b["subgoal_max_m"]).any(), "both branches exercised"
