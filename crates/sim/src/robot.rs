@@ -652,6 +652,25 @@ mod tests {
         )
     }
 
+    /// A noiseless, unbiased Unicycle A with lag `lag_tau` and `accel_limit_scale` × its nominal limits.
+    fn noiseless_unicycle(lag_tau: f64, accel_limit_scale: f64) -> Robot {
+        let params = ActuatorParams {
+            lag_tau,
+            accel_limit_scale,
+            velocity_limit_scale: 1.0,
+            noise_sigma: 0.0,
+            angular_bias_radps: 0.0,
+            nominal_period_s: 0.05,
+        };
+        Robot::new(
+            spec(ChassisKind::Unicycle, Variant::A),
+            params,
+            OdometryConfig::default(),
+            Pose::identity(),
+            0,
+        )
+    }
+
     fn random_command(limits: &Chassis, rng: &mut impl Rng) -> Command {
         // Up to three times the limits, so clipping is exercised.
         let mut r = |m: f64| rng.random_range(-3.0 * m..3.0 * m);
@@ -786,23 +805,7 @@ mod tests {
 
     #[test]
     fn lag_follows_the_first_order_law_at_any_step_length() {
-        let params = ActuatorParams {
-            lag_tau: 0.3,
-            accel_limit_scale: 100.0,
-            velocity_limit_scale: 1.0,
-            noise_sigma: 0.0,
-            angular_bias_radps: 0.0,
-            nominal_period_s: 0.05,
-        };
-        let make = || {
-            Robot::new(
-                spec(ChassisKind::Unicycle, Variant::A),
-                params,
-                OdometryConfig::default(),
-                Pose::identity(),
-                0,
-            )
-        };
+        let make = || noiseless_unicycle(0.3, 100.0);
         let (mut coarse, mut fine) = (make(), make());
         let command = Command::Unicycle {
             v_mps: 0.8,
@@ -821,23 +824,7 @@ mod tests {
     #[test]
     fn acceleration_limit_is_reached_at_any_step_length() {
         // Limiting against the lagged velocity would accelerate at τ·a_max, and slower with more sub-steps.
-        let params = ActuatorParams {
-            lag_tau: 0.2,
-            accel_limit_scale: 1.0,
-            velocity_limit_scale: 1.0,
-            noise_sigma: 0.0,
-            angular_bias_radps: 0.0,
-            nominal_period_s: 0.05,
-        };
-        let make = || {
-            Robot::new(
-                spec(ChassisKind::Unicycle, Variant::A),
-                params,
-                OdometryConfig::default(),
-                Pose::identity(),
-                0,
-            )
-        };
+        let make = || noiseless_unicycle(0.2, 1.0);
         let (mut coarse, mut fine) = (make(), make());
         let Chassis::Unicycle(l) = *coarse.limits() else {
             unreachable!()
