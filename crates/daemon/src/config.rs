@@ -240,8 +240,8 @@ impl Default for PoseBufferSection {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct PolicyConfig {
-    /// The ONNX model; validated against the observation contract on load. Required: no trained model
-    /// is embedded yet.
+    /// The ONNX model; validated against the observation contract on load. Without one the daemon runs the
+    /// embedded `models/asyncshield.onnx`.
     pub file: Option<PathBuf>,
     /// This robot's footprint radius; the bins are inflated by `robot_radius_m − trained_radius_m`.
     pub robot_radius_m: f64,

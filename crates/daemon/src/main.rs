@@ -36,7 +36,7 @@ struct Overrides {
     /// TOML configuration file (defaults apply without it).
     #[arg(long, short)]
     config: Option<PathBuf>,
-    /// ONNX policy (`policy.file`).
+    /// ONNX policy (`policy.file`; default: the embedded models/asyncshield.onnx).
     #[arg(long)]
     policy: Option<PathBuf>,
     /// Zenoh JSON5 config file (`zenoh.config_file`): TLS, mTLS, authentication, access control.

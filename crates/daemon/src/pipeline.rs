@@ -65,14 +65,14 @@ pub struct TickOutput {
     pub subgoal_msg: Option<Vec<u8>>,
 }
 
+/// The default adapter, `models/asyncshield.onnx` of this checkout (its card, `models/asyncshield.md`, says
+/// how it was trained and how well it does).
+pub const EMBEDDED_POLICY: &[u8] = include_bytes!("../../../models/asyncshield.onnx");
+
 /// Why a pipeline could not be built.
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum PipelineError {
-    /// No model was given. No trained AsyncShield model is embedded yet (it comes from the training
-    /// pipeline); until then a policy file is required.
-    #[error("no policy: pass --policy FILE or set policy.file (no trained model is embedded yet)")]
-    NoPolicy,
     /// The model could not be loaded or does not satisfy the observation contract.
     #[error("policy: {0}")]
     Load(asyncshield_core::policy::LoadError),
@@ -138,13 +138,17 @@ fn secs_to_ns(secs: f64) -> i64 {
 }
 
 impl Pipeline {
-    /// Loads `policy.file` (validated against the ONNX contract) and builds the pipeline.
+    /// Loads `policy.file`, or the embedded [`EMBEDDED_POLICY`] without one (validated against the ONNX
+    /// contract either way), and builds the pipeline.
     ///
     /// # Errors
-    /// [`PipelineError::NoPolicy`], [`PipelineError::Load`] or as [`Pipeline::new`].
+    /// [`PipelineError::Load`] or as [`Pipeline::new`].
     pub fn from_config(config: &Config) -> Result<Self, PipelineError> {
-        let path = config.policy.file.as_ref().ok_or(PipelineError::NoPolicy)?;
-        let policy = OnnxPolicy::from_path(path).map_err(PipelineError::Load)?;
+        let policy = match &config.policy.file {
+            Some(path) => OnnxPolicy::from_path(path),
+            None => OnnxPolicy::from_bytes(EMBEDDED_POLICY),
+        }
+        .map_err(PipelineError::Load)?;
         let metadata = *policy.metadata();
         Self::new(config, Box::new(policy), &metadata)
     }
@@ -650,9 +654,17 @@ mod tests {
     }
 
     #[test]
-    fn no_policy_is_refused_with_a_clear_message() {
-        let err = Pipeline::from_config(&Config::default()).err().unwrap();
-        assert!(err.to_string().contains("--policy"), "{err}");
+    fn without_a_policy_file_the_embedded_trained_model_runs() {
+        let models = concat!(env!("CARGO_MANIFEST_DIR"), "/../../models/asyncshield.onnx");
+        assert_eq!(EMBEDDED_POLICY, std::fs::read(models).unwrap().as_slice());
+        let trained = OnnxPolicy::from_bytes(EMBEDDED_POLICY).unwrap();
+        assert_eq!(trained.metadata().trained_radius_m, 0.2);
+        assert!(Pipeline::from_config(&Config::default()).is_ok());
+        // A missing file is refused with the loader's reason, never replaced by the embedded model.
+        let mut c = Config::default();
+        c.policy.file = Some("/nonexistent/model.onnx".into());
+        let err = Pipeline::from_config(&c).err().unwrap();
+        assert!(err.to_string().contains("/nonexistent/model.onnx"), "{err}");
     }
 
     #[test]

@@ -608,12 +608,23 @@ mod process {
         assert_eq!(out.status.code(), Some(2));
         assert!(String::from_utf8_lossy(&out.stderr).contains("watchdog.odom_timeout_s"));
 
-        let no_policy = Command::new(env!("CARGO_BIN_EXE_asyncshield"))
+        // Without --policy the embedded trained model is checked and used.
+        let embedded = Command::new(env!("CARGO_BIN_EXE_asyncshield"))
             .arg("check-config")
             .output()
             .unwrap();
-        assert_eq!(no_policy.status.code(), Some(2));
-        assert!(String::from_utf8_lossy(&no_policy.stderr).contains("--policy"));
+        assert_eq!(
+            embedded.status.code(),
+            Some(0),
+            "{}",
+            String::from_utf8_lossy(&embedded.stderr)
+        );
+        let missing = Command::new(env!("CARGO_BIN_EXE_asyncshield"))
+            .args(["check-config", "--policy", "/nonexistent/model.onnx"])
+            .output()
+            .unwrap();
+        assert_eq!(missing.status.code(), Some(2));
+        assert!(String::from_utf8_lossy(&missing.stderr).contains("/nonexistent/model.onnx"));
     }
 }
 
