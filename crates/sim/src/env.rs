@@ -4,8 +4,9 @@
 //! robot, from the same core code: the latest packet re-projected with the odometry pose buffer (paper Eq. 1)
 //! and resampled to 5 points at 0.2 m, followed by the 144 LiDAR bins (observation v1). Its action is the
 //! universal sub-goal `(dx, dy)` in metres, executed by the shared chassis controller. Reward is core's paper
-//! Eq. 2 (plus `goal_bonus` on the step that reaches the goal) and cost core's Eq. 5, both evaluated on the state the action led to; before the first packet the
-//! look-ahead points are all zero (the robot's origin: "no intent").
+//! Eq. 2 (plus `goal_bonus` on the step that reaches the goal) and cost core's Eq. 5, both evaluated on the
+//! state the action led to; before the first packet the look-ahead points are all zero (the robot's origin:
+//! "no intent").
 //!
 //! [`VecEnv`] steps N independent worlds into caller-provided slices with Gymnasium's same-step autoreset, for
 //! the PyO3 wrapper of the trainer.

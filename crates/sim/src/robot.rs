@@ -493,7 +493,10 @@ impl Robot {
 /// The acceleration constraint: the command ramps from the previous ramped command towards `command`
 /// (clipped to the velocity limits) by at most the acceleration limit times `dt_s`.
 fn ramp(previous: Executed, command: &Command, limits: &Chassis, dt_s: f64) -> Executed {
-    let towards = |from: f64, to: f64, max_step: f64| from + (to - from).clamp(-max_step, max_step);
+    // One axis: towards the command clipped to ±`limit`, by at most `accel · dt`.
+    let towards = |from: f64, to: f64, limit: f64, accel: f64| {
+        from + (to.clamp(-limit, limit) - from).clamp(-accel * dt_s, accel * dt_s)
+    };
     match (previous, *command, *limits) {
         (
             Executed::Unicycle { v_mps, omega_radps },
@@ -503,15 +506,12 @@ fn ramp(previous: Executed, command: &Command, limits: &Chassis, dt_s: f64) -> E
             },
             Chassis::Unicycle(l),
         ) => Executed::Unicycle {
-            v_mps: towards(
-                v_mps,
-                v_cmd.clamp(-l.max_speed_mps, l.max_speed_mps),
-                l.max_accel_mps2 * dt_s,
-            ),
+            v_mps: towards(v_mps, v_cmd, l.max_speed_mps, l.max_accel_mps2),
             omega_radps: towards(
                 omega_radps,
-                w_cmd.clamp(-l.max_yaw_rate_radps, l.max_yaw_rate_radps),
-                l.max_yaw_accel_radps2 * dt_s,
+                w_cmd,
+                l.max_yaw_rate_radps,
+                l.max_yaw_accel_radps2,
             ),
         },
         (
@@ -535,8 +535,9 @@ fn ramp(previous: Executed, command: &Command, limits: &Chassis, dt_s: f64) -> E
                 vy_mps: vy_mps + dy,
                 omega_radps: towards(
                     omega_radps,
-                    w_cmd.clamp(-l.max_yaw_rate_radps, l.max_yaw_rate_radps),
-                    l.max_yaw_accel_radps2 * dt_s,
+                    w_cmd,
+                    l.max_yaw_rate_radps,
+                    l.max_yaw_accel_radps2,
                 ),
             }
         }
@@ -552,15 +553,12 @@ fn ramp(previous: Executed, command: &Command, limits: &Chassis, dt_s: f64) -> E
             },
             Chassis::Ackermann(l),
         ) => Executed::Ackermann {
-            v_mps: towards(
-                v_mps,
-                v_cmd.clamp(-l.max_speed_mps, l.max_speed_mps),
-                l.max_accel_mps2 * dt_s,
-            ),
+            v_mps: towards(v_mps, v_cmd, l.max_speed_mps, l.max_accel_mps2),
             steering_rad: towards(
                 steering_rad,
-                s_cmd.clamp(-l.max_steering_rad(), l.max_steering_rad()),
-                l.max_steering_rate_radps * dt_s,
+                s_cmd,
+                l.max_steering_rad(),
+                l.max_steering_rate_radps,
             ),
         },
         _ => unreachable!("apply only passes commands of the robot's own chassis"),
