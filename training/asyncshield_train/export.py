@@ -30,6 +30,16 @@ FIXTURE_TOLERANCE_M = 1e-5
 ACTIVATION_OPS = {"tanh": "Tanh", "relu": "Relu"}
 
 
+def smooth_norm_nodes(x: str, out: str) -> list:
+    """`networks.smooth_norm` of `x` into `out` (needs the `ones` and `eps_sq` initialisers); Σ via MatMul."""
+    return [
+        helper.make_node("Mul", [x, x], [f"{out}_sq"]),
+        helper.make_node("MatMul", [f"{out}_sq", "ones"], [f"{out}_sq_sum"]),
+        helper.make_node("Add", [f"{out}_sq_sum", "eps_sq"], [f"{out}_sq_sum_eps"]),
+        helper.make_node("Sqrt", [f"{out}_sq_sum_eps"], [out]),
+    ]
+
+
 def build_model(bundle: dict) -> onnx.ModelProto:
     actor = bundle["actor"]
     layers = actor["mlp"]
@@ -61,11 +71,8 @@ def build_model(bundle: dict) -> onnx.ModelProto:
     u = f"z{len(layers) - 1}"
     inits.append(numpy_helper.from_array(np.ones((act_dim, 1), np.float32), "ones"))
     inits.append(numpy_helper.from_array(np.array(SQUASH_EPS**2, np.float32), "eps_sq"))
+    nodes += smooth_norm_nodes(u, "u_norm")
     nodes += [
-        helper.make_node("Mul", [u, u], ["u_sq"]),
-        helper.make_node("MatMul", ["u_sq", "ones"], ["u_sq_sum"]),
-        helper.make_node("Add", ["u_sq_sum", "eps_sq"], ["u_sq_sum_eps"]),
-        helper.make_node("Sqrt", ["u_sq_sum_eps"], ["u_norm"]),
         helper.make_node("Tanh", ["u_norm"], ["u_norm_tanh"]),
         helper.make_node("Div", ["u_norm_tanh", "u_norm"], ["radial_gain"]),
         helper.make_node("Mul", [u, "radial_gain"], ["squashed"]),
@@ -85,10 +92,7 @@ def build_model(bundle: dict) -> onnx.ModelProto:
             helper.make_node("Mul", ["squashed", "subgoal_max_m"], ["correction"]),
             helper.make_node("Slice", [INPUT_NAME, "target_start", "target_end", "target_axis"], ["target"]),
             helper.make_node("Add", ["target", "correction"], ["summed"]),
-            helper.make_node("Mul", ["summed", "summed"], ["s_sq"]),
-            helper.make_node("MatMul", ["s_sq", "ones"], ["s_sq_sum"]),
-            helper.make_node("Add", ["s_sq_sum", "eps_sq"], ["s_sq_sum_eps"]),
-            helper.make_node("Sqrt", ["s_sq_sum_eps"], ["s_norm"]),
+            *smooth_norm_nodes("summed", "s_norm"),
             helper.make_node("Div", ["subgoal_max_m", "s_norm"], ["s_room"]),
             helper.make_node("Min", ["one", "s_room"], ["s_gain"]),
             helper.make_node("Mul", ["summed", "s_gain"], [OUTPUT_NAME]),

@@ -65,11 +65,16 @@ def gaussian_kl(mean_p, log_std_p, mean_q, log_std_q) -> jax.Array:
 SQUASH_EPS = 1e-6
 
 
+def smooth_norm(v, xp=np):
+    """`sqrt(Σv² + SQUASH_EPS²)` over the last axis: the norm, smooth through 0 (the ONNX graph's too)."""
+    return xp.sqrt(xp.sum(v * v, axis=-1, keepdims=True) + SQUASH_EPS**2)
+
+
 def squash(u, subgoal_max_m: float, xp=np):
     """Radial tanh squashing: `R · tanh(‖u‖) · u/‖u‖`, so the sub-goal's norm stays below `R` (the core loader
     reads `asyncshield.subgoal_max_m` as a norm bound) and directions are preserved. `‖u‖` is smoothed by
     `SQUASH_EPS` so the map is smooth through 0. The ONNX graph computes the same expression."""
-    norm = xp.sqrt(xp.sum(u * u, axis=-1, keepdims=True) + SQUASH_EPS**2)
+    norm = smooth_norm(u, xp)
     return subgoal_max_m * xp.tanh(norm) / norm * u
 
 
@@ -87,8 +92,7 @@ def subgoal(u, obs, subgoal_max_m: float, residual_index: int | None, xp=np):
     if residual_index is None:
         return s
     s = obs[..., residual_index : residual_index + 2] + s
-    norm = xp.sqrt(xp.sum(s * s, axis=-1, keepdims=True) + SQUASH_EPS**2)
-    return s * xp.minimum(np.float32(1.0), subgoal_max_m / norm)
+    return s * xp.minimum(np.float32(1.0), subgoal_max_m / smooth_norm(s, xp))
 
 
 def deterministic_subgoal(
