@@ -394,15 +394,15 @@ impl Episode {
     /// Executes one control step with the method's `subgoal` (`None`: stop) and moves to the next tick.
     /// Calling it after the episode ended changes nothing and returns a zero command.
     pub fn advance(&mut self, subgoal: Option<Subgoal>) -> StepReport {
+        let command = self.command_for(subgoal);
+        self.execute(command)
+    }
+
+    /// The command the shared controller (and the governor, when set) makes of `subgoal` this tick; the
+    /// controller remembers it as sent. A zero command once the episode ended.
+    pub fn command_for(&mut self, subgoal: Option<Subgoal>) -> Command {
         if self.outcome.is_some() {
-            return StepReport {
-                command: self.robot.controller.chassis().zero_command(),
-                outcome: self.outcome,
-            };
-        }
-        let constants = self.scenario.metrics;
-        if self.track_metrics {
-            self.recorder.step(&constants, self.cte_m, self.clearance_m);
+            return self.robot.controller.chassis().zero_command();
         }
         let dt_s = self.scenario.control_period_s();
         let mut command = self
@@ -422,6 +422,25 @@ impl Episode {
             command = govern(governor, &command, &self.hits).command;
             self.robot.controller.record_sent(&command);
         }
+        command
+    }
+
+    /// Executes `command` for one control step and moves to the next tick. The command may come from
+    /// anywhere — [`Episode::command_for`], or a controller outside the simulator (the daemon over Zenoh);
+    /// the actuator enforces this episode's limits and executes a stop for a non-finite command or one for
+    /// another chassis. Calling it after the episode ended changes nothing and returns a zero command.
+    pub fn execute(&mut self, command: Command) -> StepReport {
+        if self.outcome.is_some() {
+            return StepReport {
+                command: self.robot.controller.chassis().zero_command(),
+                outcome: self.outcome,
+            };
+        }
+        let constants = self.scenario.metrics;
+        if self.track_metrics {
+            self.recorder.step(&constants, self.cte_m, self.clearance_m);
+        }
+        let dt_s = self.scenario.control_period_s();
         let substeps = self.scenario.episode.physics_substeps;
         let h = dt_s / f64::from(substeps);
         let mut collided = false;
@@ -508,6 +527,6 @@ impl Episode {
 }
 
 /// The network link's seed for episode `seed` (its own stream, so nothing else shifts it).
-fn network_seed(seed: u64) -> u64 {
+pub fn network_seed(seed: u64) -> u64 {
     stream(seed, Stream::Network).next_u64()
 }

@@ -11,20 +11,16 @@
 
 use std::path::{Path, PathBuf};
 
-use plotters::prelude::*;
-
 use crate::baselines::{MethodId, Models};
 use crate::eval::{Evaluation, MethodStatus, ScenarioResult, challenging_seeds};
 use crate::mcap_export::write_mcap_file;
-use crate::plot::draw_panel;
+use crate::plot::write_grid;
 use crate::report::TABLE_I;
 use crate::scenario::Scenario;
 use crate::trace::{EpisodeTrace, record_episode};
 
 /// Episodes (rows) in the figure.
 pub const FIGURE_EPISODES: usize = 4;
-/// Side of one panel, pixels.
-const PANEL_PX: u32 = 520;
 
 /// Why the figure could not be made.
 #[derive(Debug, thiserror::Error)]
@@ -37,13 +33,8 @@ pub enum FigureError {
     #[error("{0}")]
     Episode(String),
     /// Drawing failed.
-    #[error("cannot draw {path}: {message}")]
-    Draw {
-        /// The output file.
-        path: String,
-        /// The backend's message.
-        message: String,
-    },
+    #[error(transparent)]
+    Plot(#[from] crate::plot::PlotError),
     /// An MCAP file could not be written.
     #[error(transparent)]
     Mcap(#[from] crate::mcap_export::McapExportError),
@@ -123,25 +114,7 @@ pub fn write_figure(
         mcaps.push(path);
     }
     let png = dir.join("fig3.png");
-    let draw_error = |e: &dyn std::fmt::Display| FigureError::Draw {
-        path: png.display().to_string(),
-        message: e.to_string(),
-    };
-    {
-        let size_px = (
-            PANEL_PX * methods.len() as u32,
-            PANEL_PX * seeds.len() as u32,
-        );
-        let root = BitMapBackend::new(&png, size_px).into_drawing_area();
-        for (area, trace) in root
-            .split_evenly((seeds.len(), methods.len()))
-            .iter()
-            .zip(&traces)
-        {
-            draw_panel(area, trace).map_err(|e| draw_error(&e))?;
-        }
-        root.present().map_err(|e| draw_error(&e))?;
-    }
+    write_grid(&traces, methods.len(), &png)?;
     Ok(Figure {
         scenario: scenario.name.clone(),
         seeds,

@@ -71,6 +71,32 @@ pub fn write_figure(trace: &EpisodeTrace, path: &Path) -> Result<(), PlotError> 
     }
 }
 
+/// Side of one panel of a grid, pixels.
+pub const PANEL_PX: u32 = 520;
+
+/// Writes `traces` as a PNG grid of `columns` panels per row (row-major), e.g. one row per seed and one
+/// column per method.
+///
+/// # Errors
+/// [`PlotError::Draw`] when drawing fails or `columns` is 0 with traces to draw.
+pub fn write_grid(traces: &[EpisodeTrace], columns: usize, path: &Path) -> Result<(), PlotError> {
+    let draw_error = |e: &dyn std::fmt::Display| PlotError::Draw {
+        path: path.display().to_string(),
+        message: e.to_string(),
+    };
+    if columns == 0 || traces.is_empty() {
+        return Err(draw_error(&"nothing to draw"));
+    }
+    let rows = traces.len().div_ceil(columns);
+    let size_px = (PANEL_PX * columns as u32, PANEL_PX * rows as u32);
+    let root = BitMapBackend::new(path, size_px).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| draw_error(&e))?;
+    for (area, trace) in root.split_evenly((rows, columns)).iter().zip(traces) {
+        draw_panel(area, trace).map_err(|e| draw_error(&e))?;
+    }
+    root.present().map_err(|e| draw_error(&e))
+}
+
 /// A short outcome line: "success in 9.35 s", "collision at 4.20 s", "time-out".
 pub fn outcome_label(trace: &EpisodeTrace) -> String {
     let s = &trace.summary;

@@ -5,8 +5,10 @@
 //! latest generated intent and the executed one (both in the world frame), packet events and the dynamic
 //! obstacles' poses. Plots and MCAP files are made from traces, and the determinism tests compare their bytes.
 
+use asyncshield_core::controller::Command;
 use asyncshield_core::math::{Point, Pose, yaw};
 use asyncshield_core::metrics::EpisodeSummary;
+use asyncshield_core::policy::Subgoal;
 use serde::Serialize;
 
 use crate::episode::{Episode, EpisodeError, PacketEvent};
@@ -212,57 +214,123 @@ pub fn record_episode(
     method: &mut dyn Method,
 ) -> Result<EpisodeTrace, EpisodeError> {
     let mut episode = Episode::new(scenario, seed)?;
-    let world = episode.world();
-    let scan = episode.scan();
-    let mut trace = EpisodeTrace {
-        scenario: scenario.name.clone(),
-        seed,
-        method: method.name().to_owned(),
-        map_size_m: world.bounds().size_m,
-        start: PoseRecord::from(&world.start()),
-        goal: xy(&world.goal()),
-        goal_radius_m: scenario.metrics.goal_radius_m,
-        robot_radius_m: episode.footprint().circumscribed_radius_m(),
-        control_period_s: scenario.control_period_s(),
-        lidar: LidarRecord {
-            angle_min_rad: scan.angle_min_rad,
-            angle_max_rad: scan.angle_max_rad,
-            angle_increment_rad: scan.angle_increment_rad,
-            range_min_m: scan.range_min_m,
-            range_max_m: scan.range_max_m,
-            mount: PoseRecord::from(&scan.mount),
-        },
-        obstacles: world
-            .obstacles()
-            .iter()
-            .map(|o| ObstacleRecord {
-                dynamic: o.is_dynamic(),
-                pose: PoseRecord::from(&o.pose()),
-                parts: o
-                    .shape()
-                    .parts()
-                    .iter()
-                    .map(|part| match part {
-                        Part::Circle { center, radius_m } => PartRecord::Circle {
-                            center: xy(center),
-                            radius_m: *radius_m,
-                        },
-                        Part::Polygon { vertices } => PartRecord::Polygon {
-                            vertices: vertices.iter().map(xy).collect(),
-                        },
-                    })
-                    .collect(),
-            })
-            .collect(),
-        plans: Vec::new(),
-        steps: Vec::new(),
-        final_pose: PoseRecord::from(&world.start()),
-        summary: episode.summary(),
-    };
+    let mut trace = EpisodeTrace::begin(&episode, method.name());
     drive(&mut episode, method, Some(&mut trace));
-    trace.final_pose = PoseRecord::from(&episode.ground_truth());
-    trace.summary = episode.summary();
+    trace.finish(&episode);
     Ok(trace)
+}
+
+impl EpisodeTrace {
+    /// An empty trace of `episode` (at its first tick) driven by `method`: the world, start, goal and sensor
+    /// geometry. Record ticks with [`EpisodeTrace::record_tick`], close it with [`EpisodeTrace::finish`].
+    pub fn begin(episode: &Episode, method: &str) -> Self {
+        let world = episode.world();
+        let scan = episode.scan();
+        let scenario = episode.scenario();
+        Self {
+            scenario: scenario.name.clone(),
+            seed: episode.seed(),
+            method: method.to_owned(),
+            map_size_m: world.bounds().size_m,
+            start: PoseRecord::from(&world.start()),
+            goal: xy(&world.goal()),
+            goal_radius_m: scenario.metrics.goal_radius_m,
+            robot_radius_m: episode.footprint().circumscribed_radius_m(),
+            control_period_s: scenario.control_period_s(),
+            lidar: LidarRecord {
+                angle_min_rad: scan.angle_min_rad,
+                angle_max_rad: scan.angle_max_rad,
+                angle_increment_rad: scan.angle_increment_rad,
+                range_min_m: scan.range_min_m,
+                range_max_m: scan.range_max_m,
+                mount: PoseRecord::from(&scan.mount),
+            },
+            obstacles: world
+                .obstacles()
+                .iter()
+                .map(|o| ObstacleRecord {
+                    dynamic: o.is_dynamic(),
+                    pose: PoseRecord::from(&o.pose()),
+                    parts: o
+                        .shape()
+                        .parts()
+                        .iter()
+                        .map(|part| match part {
+                            Part::Circle { center, radius_m } => PartRecord::Circle {
+                                center: xy(center),
+                                radius_m: *radius_m,
+                            },
+                            Part::Polygon { vertices } => PartRecord::Polygon {
+                                vertices: vertices.iter().map(xy).collect(),
+                            },
+                        })
+                        .collect(),
+                })
+                .collect(),
+            plans: Vec::new(),
+            steps: Vec::new(),
+            final_pose: PoseRecord::from(&world.start()),
+            summary: episode.summary(),
+        }
+    }
+
+    /// Records the tick `episode` is at, before it executes: a new VLA plan, and a step with the method's
+    /// `subgoal` and `executed_intent` (robot frame). `command` is what the step is about to execute.
+    pub fn record_tick(
+        &mut self,
+        episode: &Episode,
+        subgoal: Option<Subgoal>,
+        executed_intent: &[Point],
+        command: &Command,
+    ) {
+        let truth = episode.ground_truth();
+        if let Some(plan) = episode.latest_plan()
+            && self
+                .plans
+                .last()
+                .is_none_or(|last| last.id != plan.packet.id)
+        {
+            self.plans.push(PlanRecord {
+                id: plan.packet.id,
+                anchor_ns: plan.packet.anchor.0,
+                status: plan.status,
+                world_path: plan.world_path.iter().map(xy).collect(),
+            });
+        }
+        let twist = command.twist();
+        self.steps.push(StepRecord {
+            step: episode.steps(),
+            stamp_ns: episode.now().0,
+            ground_truth: PoseRecord::from(&truth),
+            odometry: PoseRecord::from(&episode.odometry().pose),
+            ranges: episode.ranges().to_vec(),
+            subgoal: subgoal.map(|s| [s.dx_m, s.dy_m]),
+            command: TwistRecord {
+                vx_mps: twist.vx_mps,
+                vy_mps: twist.vy_mps,
+                omega_radps: twist.omega_radps,
+            },
+            clearance_m: episode.clearance_m(),
+            cte_m: episode.cte_m(),
+            generated_intent: episode.latest_plan().map(|p| p.packet.id),
+            executed_intent: executed_intent.iter().map(|p| xy(&(truth * p))).collect(),
+            events: episode.events().to_vec(),
+            dynamic_obstacles: episode
+                .world()
+                .obstacles()
+                .iter()
+                .filter(|o| o.is_dynamic())
+                .map(|o| PoseRecord::from(&o.pose()))
+                .collect(),
+            obstacle_yields: episode.world().yields(),
+        });
+    }
+
+    /// Closes the trace after the episode ended: final pose and summary.
+    pub fn finish(&mut self, episode: &Episode) {
+        self.final_pose = PoseRecord::from(&episode.ground_truth());
+        self.summary = episode.summary();
+    }
 }
 
 /// The control loop shared by [`run_episode`] and [`record_episode`].
@@ -281,59 +349,12 @@ fn drive(episode: &mut Episode, method: &mut dyn Method, mut trace: Option<&mut 
             };
             method.tick(&input)
         };
-        let Some(trace) = trace.as_deref_mut() else {
-            episode.advance(subgoal);
-            continue;
-        };
-        method.executed_intent(&mut executed);
-        let truth = episode.ground_truth();
-        if let Some(plan) = episode.latest_plan()
-            && trace
-                .plans
-                .last()
-                .is_none_or(|last| last.id != plan.packet.id)
-        {
-            trace.plans.push(PlanRecord {
-                id: plan.packet.id,
-                anchor_ns: plan.packet.anchor.0,
-                status: plan.status,
-                world_path: plan.world_path.iter().map(xy).collect(),
-            });
+        let command = episode.command_for(subgoal);
+        if let Some(trace) = trace.as_deref_mut() {
+            method.executed_intent(&mut executed);
+            trace.record_tick(episode, subgoal, &executed, &command);
         }
-        let mut record = StepRecord {
-            step: episode.steps(),
-            stamp_ns: episode.now().0,
-            ground_truth: PoseRecord::from(&truth),
-            odometry: PoseRecord::from(&episode.odometry().pose),
-            ranges: episode.ranges().to_vec(),
-            subgoal: subgoal.map(|s| [s.dx_m, s.dy_m]),
-            command: TwistRecord {
-                vx_mps: 0.0,
-                vy_mps: 0.0,
-                omega_radps: 0.0,
-            },
-            clearance_m: episode.clearance_m(),
-            cte_m: episode.cte_m(),
-            generated_intent: episode.latest_plan().map(|p| p.packet.id),
-            executed_intent: executed.iter().map(|p| xy(&(truth * p))).collect(),
-            events: episode.events().to_vec(),
-            dynamic_obstacles: episode
-                .world()
-                .obstacles()
-                .iter()
-                .filter(|o| o.is_dynamic())
-                .map(|o| PoseRecord::from(&o.pose()))
-                .collect(),
-            obstacle_yields: episode.world().yields(),
-        };
-        let report = episode.advance(subgoal);
-        let twist = report.command.twist();
-        record.command = TwistRecord {
-            vx_mps: twist.vx_mps,
-            vy_mps: twist.vy_mps,
-            omega_radps: twist.omega_radps,
-        };
-        trace.steps.push(record);
+        episode.execute(command);
     }
 }
 
