@@ -8,5 +8,9 @@ pub mod config;
 pub mod msg;
 pub mod pipeline;
 #[cfg(feature = "runtime")]
+pub mod recorder;
+#[cfg(feature = "runtime")]
+pub mod replay;
+#[cfg(feature = "runtime")]
 pub mod runtime;
 pub mod status;
