@@ -1,11 +1,13 @@
-//! The `asyncshield` binary: `run`, `check-config`.
+//! The `asyncshield` binary: `run`, `check-config`, `replay`.
 //!
 //! Exit codes: 0 clean (including a stop by SIGTERM/SIGINT), 1 runtime failure, 2 bad configuration or
-//! model.
+//! model. `replay`: 0 the outputs match, 1 they differ, 2 bad file, configuration or model.
 
 use anyhow::Context;
 use asyncshield_daemon::config::{Config, ConfigError, Mode};
 use asyncshield_daemon::pipeline::Pipeline;
+use asyncshield_daemon::recorder::policy_digest;
+use asyncshield_daemon::replay::{RecordingInfo, Replay, ReplayReport, order_segments};
 use asyncshield_daemon::runtime;
 use clap::{Args, Parser, Subcommand};
 use std::path::PathBuf;
@@ -28,6 +30,20 @@ enum Command {
     Run(Overrides),
     /// Print the resolved configuration (file + flags) as TOML and check the model; exit 2 if invalid.
     CheckConfig(Overrides),
+    /// Re-run a flight recording (all files of one run) through the pipeline in virtual time and compare
+    /// every output byte for byte; exit 0 if they match, 1 if not, 2 if a file, the recorded config or the
+    /// model is bad.
+    Replay(ReplayArgs),
+}
+
+#[derive(Args)]
+struct ReplayArgs {
+    /// The run's `.mcap` files (any order; from segment 0, none missing).
+    #[arg(required = true)]
+    files: Vec<PathBuf>,
+    /// ONNX policy instead of the recorded `policy.file` (the recorded model's digest is checked).
+    #[arg(long)]
+    policy: Option<PathBuf>,
 }
 
 /// Flags that override the TOML configuration.
@@ -97,10 +113,10 @@ impl Overrides {
     }
 }
 
-fn init_logging() {
+fn init_logging(default: &str) {
     use tracing_subscriber::prelude::*;
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
-        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(default));
     // systemd sets JOURNAL_STREAM when stderr is the journal: log natively there (priorities, fields).
     let journald = std::env::var_os("JOURNAL_STREAM").and_then(|_| tracing_journald::layer().ok());
     let registry = tracing_subscriber::registry().with(filter);
@@ -136,9 +152,87 @@ fn bad_config(e: impl std::fmt::Display) -> ExitCode {
     ExitCode::from(2)
 }
 
+/// Loads the files, rebuilds the recorded pipeline and replays; `Err` is a bad file, config or model.
+fn replay(args: ReplayArgs) -> anyhow::Result<ReplayReport> {
+    let mut files = Vec::new();
+    for path in args.files {
+        let bytes = std::fs::read(&path).with_context(|| format!("reading {}", path.display()))?;
+        let info = RecordingInfo::read(&bytes).with_context(|| path.display().to_string())?;
+        files.push((info, (path, bytes)));
+    }
+    let files = order_segments(files)?;
+    let first = &files.first().context("no recording given")?.0;
+    let mut config = first.config.clone();
+    if args.policy.is_some() {
+        config.policy.file = args.policy;
+    }
+    if first.daemon_version != env!("CARGO_PKG_VERSION") {
+        eprintln!(
+            "warning: recorded by asyncshield-daemon {}, replaying with {}: outputs may differ",
+            first.daemon_version,
+            env!("CARGO_PKG_VERSION")
+        );
+    }
+    let digest = policy_digest(&config).context("reading the policy")?;
+    if digest != first.policy_digest {
+        eprintln!(
+            "warning: the model ({digest}) is not the recorded one ({}): outputs may differ",
+            first.policy_digest
+        );
+    }
+    let pipeline = Pipeline::from_config(&config)?;
+    let mut replay = Replay::new(pipeline);
+    for (info, (path, bytes)) in &files {
+        replay
+            .feed(info, bytes)
+            .with_context(|| path.display().to_string())?;
+    }
+    Ok(replay.finish())
+}
+
+fn print_report(report: &ReplayReport, elapsed: std::time::Duration) {
+    println!(
+        "replayed {} inputs and {} ticks in {:.3} s: {} outputs compared, {} mismatched",
+        report.inputs,
+        report.ticks,
+        elapsed.as_secs_f64(),
+        report.outputs_compared,
+        report.mismatches
+    );
+    if report.missing_records > 0 {
+        println!(
+            "the recording lacks {} records the recorder dropped; mismatches are expected after them",
+            report.missing_records
+        );
+    }
+    for m in &report.first_mismatches {
+        println!(
+            "  t = {:.6} s  {}: {}",
+            m.at as f64 * 1e-9,
+            m.output,
+            m.detail
+        );
+    }
+    println!(
+        "{}",
+        if report.matches() {
+            "MATCH: every output reproduced bit for bit"
+        } else if report.ticks == 0 {
+            "MISMATCH: the recording has no ticks"
+        } else {
+            "MISMATCH"
+        }
+    );
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    init_logging();
+    // A replay re-logs the recorded run's warnings (rejected inputs, state changes) at replay speed; they
+    // would drown the report, so only errors by default.
+    init_logging(match cli.command {
+        Command::Replay(_) => "error",
+        Command::Run(_) | Command::CheckConfig(_) => "info",
+    });
     match cli.command {
         Command::CheckConfig(overrides) => {
             let config = match overrides.resolve() {
@@ -150,6 +244,20 @@ fn main() -> ExitCode {
             }
             print!("{}", config.to_toml());
             ExitCode::SUCCESS
+        }
+        Command::Replay(args) => {
+            let started = std::time::Instant::now();
+            match replay(args) {
+                Ok(report) => {
+                    print_report(&report, started.elapsed());
+                    if report.matches() {
+                        ExitCode::SUCCESS
+                    } else {
+                        ExitCode::FAILURE
+                    }
+                }
+                Err(e) => bad_config(format!("{e:#}")),
+            }
         }
         Command::Run(overrides) => {
             let config = match overrides.resolve() {

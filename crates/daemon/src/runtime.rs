@@ -3,10 +3,14 @@
 //!
 //! Subscriber callbacks only stamp the arrival time and `try_send` the payload into a bounded queue (a full
 //! queue drops and counts, it never blocks Zenoh). The control loop drains the queue into the pipeline, ticks
-//! it and publishes; it is the only place the pipeline is touched, so the pipeline needs no locks.
+//! it and publishes; it is the only place the pipeline is touched, so the pipeline needs no locks. With
+//! `recorder.enabled`, every drained input (at its arrival time, in processing order) and every output (at
+//! its tick time) goes to the flight recorder, in the order the pipeline saw them, which is what makes
+//! `asyncshield replay` exact.
 
 use crate::config::Config;
-use crate::pipeline::{InputKind, MonoNs, Pipeline};
+use crate::pipeline::{InputKind, MonoNs, Pipeline, TickOutput};
+use crate::recorder::{Channel, Recorder};
 use crate::status::LoopTiming;
 use anyhow::{Context, anyhow};
 use std::future::Future;
@@ -82,6 +86,7 @@ pub async fn run(
         .await
         .map_err(|e| anyhow!("opening zenoh session: {e}"))?;
     let start = Instant::now();
+    let mut recorder = start_recorder(&config);
     let (tx, mut rx) = mpsc::channel::<Arrival>(INPUT_QUEUE_LEN);
     let dropped = Arc::new(AtomicU64::new(0));
     let mut subscribers = Vec::new();
@@ -148,18 +153,28 @@ pub async fn run(
                 timing.missed_ticks = (expected as u64).saturating_sub(timing.ticks);
                 while let Ok(input) = rx.try_recv() {
                     pipeline.on_input(input.kind, input.at, &input.payload);
+                    if let Some(r) = &mut recorder {
+                        r.record(input.kind.into(), input.at, input.payload);
+                    }
                 }
                 // Read after draining, so every input this tick consumed arrived no later than `now`.
                 let now = start.elapsed().as_nanos() as MonoNs;
-                let out = pipeline.tick(now);
-                put(&cmd_vel, &out.cmd_vel).await;
-                if let Some(goal) = &out.subgoal_msg {
+                let TickOutput { state, cmd_vel: command, subgoal_msg, .. } = pipeline.tick(now);
+                put(&cmd_vel, &command).await;
+                if let Some(goal) = &subgoal_msg {
                     put(&subgoal, goal).await;
                 }
+                if let Some(r) = &mut recorder {
+                    // The cmd_vel record marks the tick: replay ticks at its time.
+                    r.record(Channel::CmdVel, now, command);
+                    if let Some(goal) = subgoal_msg {
+                        r.record(Channel::Subgoal, now, goal);
+                    }
+                }
                 notify(&[sd_notify::NotifyState::Watchdog]);
-                if out.state != last_state {
-                    last_state = out.state;
-                    notify(&[sd_notify::NotifyState::Status(&format!("running: {}", out.state.as_str()))]);
+                if state != last_state {
+                    last_state = state;
+                    notify(&[sd_notify::NotifyState::Status(&format!("running: {}", state.as_str()))]);
                 }
                 timing.ticks += 1;
                 let compute_us = tick_start.elapsed().as_micros() as u64;
@@ -171,8 +186,20 @@ pub async fn run(
                     if queue_full > 0 {
                         s.rejected.entry("queue").or_default().insert("queue_full", queue_full);
                     }
+                    if let Some(r) = &recorder {
+                        let c = r.counters();
+                        for (reason, n) in [("dropped", &c.dropped), ("io_errors", &c.io_errors)] {
+                            let n = n.load(Ordering::Relaxed);
+                            if n > 0 {
+                                s.rejected.entry("recorder").or_default().insert(reason, n);
+                            }
+                        }
+                    }
                     let json = s.to_json();
                     put(&status, &json).await;
+                    if let Some(r) = &mut recorder {
+                        r.record(Channel::Status, now, json);
+                    }
                 }
             }
         }
@@ -187,9 +214,15 @@ pub async fn run(
         let now = start.elapsed().as_nanos() as MonoNs;
         let zero = pipeline.zero_cmd_vel(now);
         put(&cmd_vel, &zero).await;
+        if let Some(r) = &mut recorder {
+            r.record(Channel::ShutdownCmdVel, now, zero);
+        }
         if i + 1 < SHUTDOWN_ZERO_COMMANDS {
             tokio::time::sleep(period).await;
         }
+    }
+    if let Some(r) = recorder {
+        finish_recorder(r).await;
     }
     drop(subscribers);
     session
@@ -197,6 +230,36 @@ pub async fn run(
         .await
         .map_err(|e| anyhow!("closing zenoh session: {e}"))?;
     Ok(())
+}
+
+/// The flight recorder, when enabled and its thread starts (a recorder that cannot start is logged and
+/// skipped: it never keeps the robot from being controlled).
+fn start_recorder(config: &Config) -> Option<Recorder> {
+    if !config.recorder.enabled {
+        return None;
+    }
+    let start_unix_ns = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| u64::try_from(d.as_nanos()).unwrap_or(u64::MAX));
+    match Recorder::start(config, start_unix_ns) {
+        Ok(r) => Some(r),
+        Err(e) => {
+            tracing::error!(cause = %e, "flight recorder disabled");
+            None
+        }
+    }
+}
+
+/// Writes out the queue and finishes the file, off the async workers (it blocks on disk I/O).
+async fn finish_recorder(recorder: Recorder) {
+    match tokio::task::spawn_blocking(move || recorder.finish()).await {
+        Ok(c) => tracing::info!(
+            dropped = c.dropped.load(Ordering::Relaxed),
+            io_errors = c.io_errors.load(Ordering::Relaxed),
+            "flight recorder flushed"
+        ),
+        Err(e) => tracing::error!(cause = %e, "flight recorder did not finish"),
+    }
 }
 
 async fn put(publisher: &zenoh::pubsub::Publisher<'_>, payload: &[u8]) {
