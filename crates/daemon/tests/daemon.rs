@@ -745,3 +745,487 @@ mod security {
         }
     }
 }
+
+// The MCAP flight recorder and `asyncshield replay`.
+mod recorder {
+    use super::*;
+    use asyncshield_daemon::recorder::{CHANNEL_KEY, Channel};
+    use asyncshield_daemon::replay::{RecordingInfo, Replay, ReplayError, order_segments};
+    use std::collections::BTreeMap;
+    use std::path::{Path, PathBuf};
+    use std::process::Command;
+
+    fn recording_config(port: u16, dir: &Path) -> Config {
+        let mut c = daemon_config(port);
+        c.recorder.enabled = true;
+        c.recorder.dir = dir.to_owned();
+        c
+    }
+
+    /// The robot streams for `seconds` with a packet every 300 ms and one malformed odometry message.
+    async fn drive(session: &zenoh::Session, status: &Inbox, seconds: f64) {
+        let robot = Robot::start(session);
+        wait_state(status, "waiting_for_intent").await;
+        // Let the pose buffer cover the anchors.
+        tokio::time::sleep(Duration::from_millis(400)).await;
+        session.put("odom", vec![0, 1, 0, 0, 7]).await.unwrap();
+        let intent = session
+            .declare_publisher("asyncshield/intent")
+            .await
+            .unwrap();
+        let end = Instant::now() + Duration::from_secs_f64(seconds);
+        while Instant::now() < end {
+            intent.put(path(robot.stamp() - 300_000_000)).await.unwrap();
+            tokio::time::sleep(Duration::from_millis(300)).await;
+        }
+    }
+
+    /// Records an in-process daemon driven for `seconds`; returns the `cmd_vel` a peer received.
+    async fn record(port: u16, config: Config, seconds: f64) -> Received {
+        let daemon = Daemon::start(config);
+        let (session, cmd_vel, status, _subs) = connected(port).await;
+        drive(&session, &status, seconds).await;
+        daemon.stop().await;
+        // The shutdown zeros were put before the daemon's session closed; let them land.
+        tokio::time::sleep(Duration::from_millis(200)).await;
+        session.close().await.unwrap();
+        cmd_vel.all()
+    }
+
+    fn mcap_files(dir: &Path) -> Vec<PathBuf> {
+        let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
+            .unwrap()
+            .map(|e| e.unwrap().path())
+            .filter(|p| p.extension().is_some_and(|e| e == "mcap"))
+            .collect();
+        files.sort();
+        files
+    }
+
+    fn messages(bytes: &[u8]) -> Vec<mcap::Message<'static>> {
+        mcap::MessageStream::new(bytes)
+            .unwrap()
+            .map(Result::unwrap)
+            .collect()
+    }
+
+    fn channel(m: &mcap::Message<'_>) -> Channel {
+        Channel::from_name(&m.channel.metadata[CHANNEL_KEY]).unwrap()
+    }
+
+    fn replay_files(
+        files: &[PathBuf],
+    ) -> Result<asyncshield_daemon::replay::ReplayReport, ReplayError> {
+        let loaded = files
+            .iter()
+            .map(|p| {
+                let bytes = std::fs::read(p).unwrap();
+                (RecordingInfo::read(&bytes).unwrap(), bytes)
+            })
+            .collect();
+        let ordered = order_segments(loaded)?;
+        let pipeline = Pipeline::from_config(&ordered[0].0.config).unwrap();
+        let mut replay = Replay::new(pipeline);
+        for (info, bytes) in &ordered {
+            replay.feed(info, bytes)?;
+        }
+        Ok(replay.finish())
+    }
+
+    fn replay_binary(files: &[PathBuf]) -> (Option<i32>, String) {
+        let out = Command::new(env!("CARGO_BIN_EXE_asyncshield"))
+            .arg("replay")
+            .args(files)
+            .output()
+            .unwrap();
+        let text = format!(
+            "{}{}",
+            String::from_utf8_lossy(&out.stdout),
+            String::from_utf8_lossy(&out.stderr)
+        );
+        (out.status.code(), text)
+    }
+
+    /// The Python `mcap` reader and `rosbags` decode every message from the stored schemas alone (as
+    /// Foxglove does); needs the `.venv` of `scripts/setup-python.sh`, skipped without it.
+    fn python_reads_back(file: &Path, counts: &BTreeMap<&str, u64>) {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+        let python = root.join(".venv/bin/python");
+        if !python.exists() {
+            eprintln!("no .venv: Python read-back skipped (scripts/setup-python.sh)");
+            return;
+        }
+        let out = Command::new(python)
+            .arg(root.join("crates/daemon/tests/read_recording.py"))
+            .arg(file)
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let read: BTreeMap<String, (String, Option<String>, u64, u64)> =
+            serde_json::from_slice(&out.stdout).unwrap();
+        let read_counts: BTreeMap<&str, u64> =
+            read.iter().map(|(k, v)| (k.as_str(), v.2)).collect();
+        assert_eq!(&read_counts, counts);
+        let undecodable: Vec<(&str, u64)> = read
+            .iter()
+            .filter(|(_, v)| v.3 > 0)
+            .map(|(k, v)| (k.as_str(), v.3))
+            .collect();
+        assert_eq!(undecodable, [("odom", 1)], "only the malformed odometry");
+        assert_eq!(read["odom"].1.as_deref(), Some("nav_msgs/msg/Odometry"));
+    }
+
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn recording_reads_back_with_ros2msg_schemas_and_the_commands_sent() {
+        let dir = tempfile::tempdir().unwrap();
+        let port = free_port();
+        let config = recording_config(port, dir.path());
+        let received = record(port, config.clone(), 2.0).await;
+
+        let files = mcap_files(dir.path());
+        assert_eq!(files.len(), 1, "{files:?}");
+        let bytes = std::fs::read(&files[0]).unwrap();
+        let summary = mcap::Summary::read(&bytes)
+            .unwrap()
+            .expect("a finished file has a summary");
+        let channels: BTreeMap<String, _> = summary
+            .channels
+            .values()
+            .map(|c| (c.metadata[CHANNEL_KEY].clone(), Arc::clone(c)))
+            .collect();
+        for (name, topic, type_name, def) in [
+            ("odom", "odom", "nav_msgs/msg/Odometry", msg::Odometry::DEF),
+            (
+                "scan",
+                "scan",
+                "sensor_msgs/msg/LaserScan",
+                msg::LaserScan::DEF,
+            ),
+            (
+                "intent",
+                "asyncshield/intent",
+                "nav_msgs/msg/Path",
+                msg::Path::DEF,
+            ),
+            (
+                "cmd_vel",
+                "cmd_vel",
+                "geometry_msgs/msg/Twist",
+                msg::Twist::DEF,
+            ),
+            (
+                "shutdown_cmd_vel",
+                "cmd_vel",
+                "geometry_msgs/msg/Twist",
+                msg::Twist::DEF,
+            ),
+            (
+                "subgoal",
+                "asyncshield/subgoal",
+                "geometry_msgs/msg/PointStamped",
+                msg::PointStamped::DEF,
+            ),
+        ] {
+            let c = &channels[name];
+            assert_eq!(
+                (c.topic.as_str(), c.message_encoding.as_str()),
+                (topic, "cdr"),
+                "{name}"
+            );
+            let schema = c.schema.as_ref().expect("a schema");
+            assert_eq!(
+                (schema.name.as_str(), schema.encoding.as_str()),
+                (type_name, "ros2msg")
+            );
+            assert_eq!(
+                &schema.data[..],
+                def.schema_text().as_bytes(),
+                "{name} schema"
+            );
+        }
+        let status = &channels["status"];
+        assert_eq!(
+            (status.topic.as_str(), status.message_encoding.as_str()),
+            ("asyncshield/status", "json")
+        );
+        assert!(status.schema.is_none());
+        // rosbag2's layout: the definition, then each dependency after 80 `=` and `MSG: pkg/Name`.
+        let odom_schema =
+            std::str::from_utf8(&channels["odom"].schema.as_ref().unwrap().data).unwrap();
+        assert!(odom_schema.starts_with("std_msgs/Header header\nstring child_frame_id\n"));
+        assert!(odom_schema.contains(&format!(
+            "{}\nMSG: geometry_msgs/PoseWithCovariance\n",
+            "=".repeat(80)
+        )));
+
+        let info = RecordingInfo::read(&bytes).unwrap();
+        assert_eq!((info.segment, &info.config), (0, &config));
+        let all = messages(&bytes);
+        assert_eq!(summary.stats.unwrap().message_count, all.len() as u64);
+        let sequences: Vec<u32> = all.iter().map(|m| m.sequence).collect();
+        assert_eq!(
+            sequences,
+            (0..all.len() as u32).collect::<Vec<_>>(),
+            "no record dropped"
+        );
+        let mut counts = BTreeMap::new();
+        for m in &all {
+            *counts.entry(channel(m).name()).or_insert(0_u64) += 1;
+            assert!(m.log_time >= info.start_unix_ns);
+        }
+        eprintln!("{} bytes, {} messages: {counts:?}", bytes.len(), all.len());
+        assert!(counts["odom"] >= 50 && counts["scan"] >= 10, "{counts:?}");
+        assert!(
+            counts["intent"] >= 5 && counts["subgoal"] >= 5,
+            "{counts:?}"
+        );
+        assert!(
+            counts["cmd_vel"] >= 20 && counts["status"] >= 5,
+            "{counts:?}"
+        );
+        assert_eq!(counts["shutdown_cmd_vel"], 3);
+        python_reads_back(&files[0], &counts);
+        let last_status: serde_json::Value = serde_json::from_slice(
+            &all.iter()
+                .rev()
+                .find(|m| channel(m) == Channel::Status)
+                .unwrap()
+                .data,
+        )
+        .unwrap();
+        assert_eq!(
+            last_status["rejected"]["odom"]["decode"], 1,
+            "{last_status}"
+        );
+
+        // What went out on Zenoh is what was recorded: the received commands are the recording's tail.
+        let recorded: Vec<&[u8]> = all
+            .iter()
+            .filter(|m| matches!(channel(m), Channel::CmdVel | Channel::ShutdownCmdVel))
+            .map(|m| &m.data[..])
+            .collect();
+        let received: Vec<&[u8]> = received.iter().map(|(_, p)| &p[..]).collect();
+        assert!(received.len() >= 15, "{} received", received.len());
+        assert_eq!(&recorded[recorded.len() - received.len()..], &received[..]);
+        assert!(received.iter().any(|p| twist(p).linear.x > 0.1), "it moved");
+        assert!(
+            received[received.len() - 3..]
+                .iter()
+                .all(|p| twist(p) == msg::Twist::default())
+        );
+
+        let report = replay_files(&files).unwrap();
+        assert!(report.matches(), "{report:?}");
+        assert_eq!(report.ticks, counts["cmd_vel"]);
+    }
+
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn sigint_flushes_the_recording_and_replay_reproduces_it() {
+        let dir = tempfile::tempdir().unwrap();
+        let port = free_port();
+        let config_file = dir.path().join("asyncshield.toml");
+        let recordings = dir.path().join("recordings");
+        std::fs::write(&config_file, recording_config(port, &recordings).to_toml()).unwrap();
+        let mut child = Command::new(env!("CARGO_BIN_EXE_asyncshield"))
+            .arg("run")
+            .arg("--config")
+            .arg(&config_file)
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .unwrap();
+        let (session, _cmd_vel, status, _subs) = connected(port).await;
+        drive(&session, &status, 1.5).await;
+        let killed = Command::new("kill")
+            .args(["-INT", &child.id().to_string()])
+            .status()
+            .unwrap();
+        assert!(killed.success());
+        let deadline = Instant::now() + Duration::from_secs(10);
+        let exit = loop {
+            if let Some(exit) = child.try_wait().unwrap() {
+                break exit;
+            }
+            assert!(
+                Instant::now() < deadline,
+                "daemon did not exit after SIGINT"
+            );
+            tokio::time::sleep(Duration::from_millis(10)).await;
+        };
+        assert_eq!(exit.code(), Some(0), "clean exit on SIGINT");
+        session.close().await.unwrap();
+
+        let files = mcap_files(&recordings);
+        assert_eq!(files.len(), 1, "{files:?}");
+        let bytes = std::fs::read(&files[0]).unwrap();
+        assert!(
+            mcap::Summary::read(&bytes).unwrap().is_some(),
+            "finished on SIGINT"
+        );
+        let all = messages(&bytes);
+        let tail: Vec<_> = all[all.len() - 3..].iter().collect();
+        assert!(
+            tail.iter().all(|m| channel(m) == Channel::ShutdownCmdVel
+                && twist(&m.data) == msg::Twist::default())
+        );
+
+        let started = Instant::now();
+        let (code, text) = replay_binary(&files);
+        eprintln!(
+            "replay of {} bytes took {:?}:\n{text}",
+            bytes.len(),
+            started.elapsed()
+        );
+        assert_eq!(code, Some(0), "{text}");
+        assert!(
+            text.contains(" 0 mismatched") && text.contains("MATCH"),
+            "{text}"
+        );
+    }
+
+    /// The recording rewritten with one byte of its first moving `cmd_vel` flipped.
+    fn tamper(bytes: &[u8]) -> (Vec<u8>, u64) {
+        let mut writer = mcap::WriteOptions::new()
+            .compression(None)
+            .create(std::io::Cursor::new(Vec::new()))
+            .unwrap();
+        for record in mcap::read::LinearReader::new(bytes).unwrap() {
+            if let mcap::records::Record::Metadata(meta) = record.unwrap() {
+                writer.write_metadata(&meta).unwrap();
+            }
+        }
+        let mut flipped = None;
+        for mut m in messages(bytes) {
+            if flipped.is_none() && channel(&m) == Channel::CmdVel && twist(&m.data).linear.x > 0.1
+            {
+                m.data.to_mut()[4] ^= 1;
+                flipped = Some(m.log_time);
+            }
+            writer.write(&m).unwrap();
+        }
+        writer.finish().unwrap();
+        (
+            writer.into_inner().into_inner(),
+            flipped.expect("a moving command"),
+        )
+    }
+
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn a_tampered_recording_is_a_mismatch_and_a_corrupted_one_a_bad_file() {
+        let dir = tempfile::tempdir().unwrap();
+        let port = free_port();
+        record(port, recording_config(port, dir.path()), 1.0).await;
+        let files = mcap_files(dir.path());
+        let bytes = std::fs::read(&files[0]).unwrap();
+        let info = RecordingInfo::read(&bytes).unwrap();
+
+        let (tampered, flipped_at) = tamper(&bytes);
+        let tampered_file = dir.path().join("tampered.mcap");
+        std::fs::write(&tampered_file, &tampered).unwrap();
+        let report = replay_files(std::slice::from_ref(&tampered_file)).unwrap();
+        assert_eq!(report.mismatches, 1, "{report:?}");
+        let m = &report.first_mismatches[0];
+        assert_eq!(m.output, "cmd_vel");
+        assert_eq!(m.at as u64 + info.start_unix_ns, flipped_at);
+        let (code, text) = replay_binary(&[tampered_file]);
+        assert_eq!(code, Some(1), "{text}");
+        assert!(
+            text.contains("1 mismatched") && text.contains("cmd_vel"),
+            "{text}"
+        );
+
+        // A byte flipped inside a chunk (in a scan's payload) fails the chunk CRC: a bad file.
+        let scan = messages(&bytes)
+            .into_iter()
+            .find(|m| channel(m) == Channel::Scan)
+            .unwrap();
+        let offset = bytes
+            .windows(scan.data.len())
+            .position(|w| w == &scan.data[..])
+            .unwrap();
+        let mut corrupted = bytes.clone();
+        corrupted[offset + 40] ^= 0x10;
+        let corrupted_file = dir.path().join("corrupted.mcap");
+        std::fs::write(&corrupted_file, &corrupted).unwrap();
+        let (code, text) = replay_binary(&[corrupted_file]);
+        assert_eq!(code, Some(2), "{text}");
+        assert!(text.contains("CRC"), "{text}");
+
+        let not_mcap = dir.path().join("not.mcap");
+        std::fs::write(&not_mcap, b"hello").unwrap();
+        assert_eq!(replay_binary(&[not_mcap]).0, Some(2));
+    }
+
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn size_rotation_yields_several_files_and_never_more_than_max_files() {
+        let dir = tempfile::tempdir().unwrap();
+        let port = free_port();
+        let mut config = recording_config(port, dir.path());
+        config.recorder.max_file_bytes = 16 << 10;
+        config.recorder.max_files = 3;
+        // Watch the directory while the daemon writes.
+        let watched = dir.path().to_owned();
+        let stop = Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let watching = Arc::clone(&stop);
+        let watcher = std::thread::spawn(move || {
+            let (mut most, mut seen) = (0, std::collections::BTreeSet::new());
+            while !watching.load(std::sync::atomic::Ordering::Relaxed) {
+                let files = mcap_files(&watched);
+                most = most.max(files.len());
+                seen.extend(files);
+                std::thread::sleep(Duration::from_millis(1));
+            }
+            (most, seen.len())
+        });
+        record(port, config, 1.5).await;
+        stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        let (most, seen) = watcher.join().unwrap();
+        let files = mcap_files(dir.path());
+        eprintln!("{seen} files seen, at most {most} at once; kept {files:?}");
+        assert!(most <= 3, "{most} files at once");
+        assert_eq!(files.len(), 3);
+        assert!(seen >= 5, "only {seen} files");
+        let mut segments = Vec::new();
+        for f in &files {
+            let bytes = std::fs::read(f).unwrap();
+            assert!(
+                mcap::Summary::read(&bytes).unwrap().is_some(),
+                "{f:?} finished"
+            );
+            assert!(!messages(&bytes).is_empty());
+            segments.push(RecordingInfo::read(&bytes).unwrap().segment);
+        }
+        let newest = segments[2];
+        assert_eq!(
+            segments,
+            [newest - 2, newest - 1, newest],
+            "the newest files are kept"
+        );
+        // The run's first files are gone, so it can no longer be replayed: refused, not misreported.
+        assert!(matches!(
+            replay_files(&files),
+            Err(ReplayError::Segments(_))
+        ));
+        let (code, text) = replay_binary(&files);
+        assert_eq!(code, Some(2), "{text}");
+    }
+
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn a_run_rotated_by_time_replays_across_its_files() {
+        let dir = tempfile::tempdir().unwrap();
+        let port = free_port();
+        let mut config = recording_config(port, dir.path());
+        config.recorder.max_file_duration_s = 0.5;
+        record(port, config, 1.5).await;
+        let files = mcap_files(dir.path());
+        assert!(files.len() >= 4, "{files:?}");
+        let report = replay_files(&files).unwrap();
+        assert!(report.matches(), "{report:?}");
+        let (code, text) = replay_binary(&files);
+        assert_eq!(code, Some(0), "{text}");
+    }
+}
