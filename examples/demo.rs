@@ -47,6 +47,9 @@ struct Args {
     /// LiDAR rate of the simulated robot, Hz.
     #[arg(long, default_value_t = 20.0)]
     scan_hz: f64,
+    /// Turn the daemon's braking-distance governor off (the paper's configuration; on by default, as shipped).
+    #[arg(long)]
+    no_governor: bool,
     /// ONNX policy for the daemon (default: the embedded models/asyncshield.onnx).
     #[arg(long)]
     policy: Option<PathBuf>,
@@ -57,6 +60,9 @@ struct Args {
     #[arg(long, default_value = "out/demo")]
     out: PathBuf,
 }
+
+/// Slowest physics rate, Hz.
+const PHYSICS_MIN_HZ: f64 = 40.0;
 
 const MODES: [Mode; 2] = [Mode::Asyncshield, Mode::Naive];
 
@@ -91,8 +97,9 @@ fn main() -> anyhow::Result<()> {
     }
     let mut scenario = Scenario::load(&args.scenario)?;
     scenario.episode.control_hz = args.odom_hz;
-    // 50 Hz moves a 1 m/s robot 2 cm between collision checks, as 2 sub-steps do at 20 Hz.
-    scenario.episode.physics_substeps = 1;
+    // Physics at ≥ 40 Hz: a 1 m/s robot moves ≤ 2.5 cm between collision checks (the evaluation's 2 sub-steps
+    // at 20 Hz).
+    scenario.episode.physics_substeps = (PHYSICS_MIN_HZ / args.odom_hz).ceil().max(1.0) as u32;
     scenario
         .episode
         .validate()
@@ -136,6 +143,7 @@ fn main() -> anyhow::Result<()> {
                     scan_hz: args.scan_hz,
                     ..RobotSettings::default()
                 },
+                governor: !args.no_governor,
                 policy: args.policy.clone(),
                 recordings: None,
                 startup_timeout: Duration::from_secs(20),

@@ -159,6 +159,8 @@ pub struct LiveSettings {
     pub think_s: f64,
     /// The simulated robot's rates and command time-out.
     pub robot: RobotSettings,
+    /// The daemon's braking-distance governor (its default: on; the paper's configuration: off).
+    pub governor: bool,
     /// The daemon's ONNX policy (`None`: the embedded default).
     pub policy: Option<PathBuf>,
     /// Record the daemon's MCAP flight log under this directory.
@@ -202,6 +204,8 @@ pub fn daemon_config(settings: &LiveSettings, episode: &Episode) -> DaemonConfig
     c.control.mode = settings.mode;
     c.chassis = context.chassis;
     c.policy.robot_radius_m = context.robot_radius_m;
+    c.governor.enabled = settings.governor;
+    c.governor.footprint_radius_m = context.robot_radius_m;
     c.policy.file = settings.policy.clone();
     c.laser = LaserConfig {
         x_m: lidar.mount_x_m,
