@@ -152,8 +152,10 @@ fn bad_config(e: impl std::fmt::Display) -> ExitCode {
     ExitCode::from(2)
 }
 
-/// Loads the files, rebuilds the recorded pipeline and replays; `Err` is a bad file, config or model.
+/// Loads the files, rebuilds the recorded pipeline, replays and prints the report; `Err` is a bad file,
+/// config or model.
 fn replay(args: ReplayArgs) -> anyhow::Result<ReplayReport> {
+    let started = std::time::Instant::now();
     let mut files = Vec::new();
     for path in args.files {
         let bytes = std::fs::read(&path).with_context(|| format!("reading {}", path.display()))?;
@@ -183,14 +185,19 @@ fn replay(args: ReplayArgs) -> anyhow::Result<ReplayReport> {
     let pipeline = Pipeline::from_config(&config)?;
     let mut replay = Replay::new(pipeline);
     for (info, (path, bytes)) in &files {
-        replay
-            .feed(info, bytes)
-            .with_context(|| path.display().to_string())?;
+        if let Err(e) = replay.feed(info, bytes) {
+            // An unfinished or damaged file: what was compared up to there is still worth seeing.
+            print_report(&replay.finish(), started.elapsed(), false);
+            return Err(anyhow::Error::new(e).context(path.display().to_string()));
+        }
     }
-    Ok(replay.finish())
+    let report = replay.finish();
+    print_report(&report, started.elapsed(), true);
+    Ok(report)
 }
 
-fn print_report(report: &ReplayReport, elapsed: std::time::Duration) {
+/// Counts, first mismatches and a verdict; `complete` is false when a file could not be read to its end.
+fn print_report(report: &ReplayReport, elapsed: std::time::Duration, complete: bool) {
     println!(
         "replayed {} inputs and {} ticks in {:.3} s: {} outputs compared, {} mismatched",
         report.inputs,
@@ -215,7 +222,9 @@ fn print_report(report: &ReplayReport, elapsed: std::time::Duration) {
     }
     println!(
         "{}",
-        if report.matches() {
+        if !complete {
+            "INCOMPLETE: a file could not be read to its end"
+        } else if report.matches() {
             "MATCH: every output reproduced bit for bit"
         } else if report.ticks == 0 {
             "MISMATCH: the recording has no ticks"
@@ -245,20 +254,16 @@ fn main() -> ExitCode {
             print!("{}", config.to_toml());
             ExitCode::SUCCESS
         }
-        Command::Replay(args) => {
-            let started = std::time::Instant::now();
-            match replay(args) {
-                Ok(report) => {
-                    print_report(&report, started.elapsed());
-                    if report.matches() {
-                        ExitCode::SUCCESS
-                    } else {
-                        ExitCode::FAILURE
-                    }
+        Command::Replay(args) => match replay(args) {
+            Ok(report) => {
+                if report.matches() {
+                    ExitCode::SUCCESS
+                } else {
+                    ExitCode::FAILURE
                 }
-                Err(e) => bad_config(format!("{e:#}")),
             }
-        }
+            Err(e) => bad_config(format!("{e:#}")),
+        },
         Command::Run(overrides) => {
             let config = match overrides.resolve() {
                 Ok(c) => c,

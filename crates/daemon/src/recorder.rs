@@ -36,7 +36,8 @@ pub const CHANNEL_KEY: &str = "asyncshield.channel";
 const QUEUE_LEN: usize = 8192;
 /// Payload bytes waiting for the writer thread (bounds memory when the disk stalls).
 const QUEUE_BYTES: usize = 64 << 20;
-/// Finish the open chunk and flush this often (recording time), so a crash loses at most this much.
+/// Finish the open chunk and flush this often (recording time, at the next tick), so a crash loses at
+/// most about this much.
 const FLUSH_EVERY_NS: MonoNs = 1_000_000_000;
 /// After a failed file operation, wait this long (recording time) before opening a new file.
 const RETRY_AFTER_NS: MonoNs = 1_000_000_000;
@@ -376,11 +377,15 @@ impl Writer {
             self.counters.dropped.fetch_add(1, Ordering::Relaxed);
             return Ok(());
         }
+        // Files and chunks end only where a tick's outputs begin, so no complete chunk splits a tick's
+        // cmd_vel from its sub-goal and status (an unfinished file then replays cleanly to its last chunk).
+        let tick_starts = matches!(record.channel, Channel::CmdVel | Channel::ShutdownCmdVel);
         let r = &self.config.recorder;
-        let full = self.segment.as_ref().is_some_and(|s| {
-            s.len.load(Ordering::Relaxed) >= r.max_file_bytes
-                || (record.at - s.opened_at) as f64 * 1e-9 >= r.max_file_duration_s
-        });
+        let full = tick_starts
+            && self.segment.as_ref().is_some_and(|s| {
+                s.len.load(Ordering::Relaxed) >= r.max_file_bytes
+                    || (record.at - s.opened_at) as f64 * 1e-9 >= r.max_file_duration_s
+            });
         if full && let Some(segment) = self.segment.take() {
             Self::close(segment)?;
         }
@@ -390,6 +395,14 @@ impl Writer {
         let Some(segment) = self.segment.as_mut() else {
             return Ok(());
         };
+        let mcap_err = |path: &Path| {
+            let path = path.to_owned();
+            move |source| WriteError::Mcap { path, source }
+        };
+        if tick_starts && record.at - segment.flushed_at >= FLUSH_EVERY_NS {
+            segment.flushed_at = record.at;
+            segment.writer.flush().map_err(mcap_err(&segment.path))?;
+        }
         let time = self
             .start_unix_ns
             .saturating_add(u64::try_from(record.at).unwrap_or(0));
@@ -399,19 +412,10 @@ impl Writer {
             log_time: time,
             publish_time: time,
         };
-        let mcap_err = |path: &Path| {
-            let path = path.to_owned();
-            move |source| WriteError::Mcap { path, source }
-        };
         segment
             .writer
             .write_to_known_channel(&header, &record.payload)
-            .map_err(mcap_err(&segment.path))?;
-        if record.at - segment.flushed_at >= FLUSH_EVERY_NS {
-            segment.flushed_at = record.at;
-            segment.writer.flush().map_err(mcap_err(&segment.path))?;
-        }
-        Ok(())
+            .map_err(mcap_err(&segment.path))
     }
 
     fn close(mut segment: Segment) -> Result<(), WriteError> {
@@ -456,6 +460,8 @@ impl Writer {
             .profile("ros2")
             .library(concat!("asyncshield-daemon ", env!("CARGO_PKG_VERSION")))
             .compression(None)
+            // Only our tick-boundary flushes end chunks (the writer's size limit would split ticks).
+            .chunk_size(None)
             .create(sink)
             .map_err(mcap_err)?;
         let mut metadata = self.meta.clone();

@@ -16,7 +16,7 @@ use crate::status::LoopTiming;
 #[non_exhaustive]
 pub enum ReplayError {
     /// The bytes are not a readable MCAP file (truncated, corrupted, bad CRC).
-    #[error("unreadable MCAP after {messages} messages: {source}")]
+    #[error("unreadable MCAP after {messages} messages")]
     Mcap {
         /// Messages read before the error.
         messages: u64,
@@ -30,7 +30,7 @@ pub enum ReplayError {
     #[error("recording metadata `{0}` is missing or invalid")]
     Metadata(&'static str),
     /// The recorded configuration does not parse or validate.
-    #[error("recorded config: {0}")]
+    #[error("the recorded config is invalid")]
     Config(#[from] ConfigError),
     /// A message's log time lies before the run's start.
     #[error("message {sequence} is stamped before the run started")]
@@ -238,7 +238,11 @@ impl Replay {
                 }
             })?;
         for (messages, message) in (0..).zip(stream) {
-            let message = message.map_err(|source| ReplayError::Mcap { messages, source })?;
+            let message = message.map_err(|source| {
+                // The data ends mid-tick: the sub-goal may simply be cut off, not missing.
+                self.pending_subgoal = None;
+                ReplayError::Mcap { messages, source }
+            })?;
             let Some(channel) = message
                 .channel
                 .metadata

@@ -1155,6 +1155,16 @@ mod recorder {
         assert_eq!(code, Some(2), "{text}");
         assert!(text.contains("CRC"), "{text}");
 
+        // Cut short, as a crash leaves it: compared up to the cut, then a bad file.
+        let truncated_file = dir.path().join("truncated.mcap");
+        std::fs::write(&truncated_file, &bytes[..bytes.len() * 2 / 3]).unwrap();
+        let (code, text) = replay_binary(&[truncated_file]);
+        assert_eq!(code, Some(2), "{text}");
+        assert!(
+            text.contains("INCOMPLETE") && text.contains(" 0 mismatched"),
+            "{text}"
+        );
+
         let not_mcap = dir.path().join("not.mcap");
         std::fs::write(&not_mcap, b"hello").unwrap();
         assert_eq!(replay_binary(&[not_mcap]).0, Some(2));
