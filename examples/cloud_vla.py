@@ -58,6 +58,8 @@ def main():
     parser = argparse.ArgumentParser(description="Cloud VLA stand-in publishing waypoint paths over Zenoh")
     parser.add_argument("--connect", action="append", default=[], help="Zenoh endpoint, e.g. tcp/127.0.0.1:7447")
     parser.add_argument("--namespace", default="", help="robot namespace prefix, e.g. robot1")
+    parser.add_argument("--key", default="asyncshield/intent",
+                        help="key to publish on, under the namespace (cloud/asyncshield/intent behind a netem relay)")
     parser.add_argument("--goal", type=float, nargs=2, default=(8.0, 8.0), metavar=("X_M", "Y_M"))
     parser.add_argument("--rate-hz", type=float, default=3.0, help="planning rate")
     parser.add_argument("--think-s", type=float, default=0.3, help="simulated inference time")
@@ -84,7 +86,7 @@ def main():
 
     with zenoh.open(conf) as session:
         session.declare_subscriber(prefix + "odom", on_odom)
-        publisher = session.declare_publisher(prefix + "asyncshield/intent")
+        publisher = session.declare_publisher(prefix + args.key)
         started = time.monotonic()
         sent = 0
         while not args.duration_s or time.monotonic() - started < args.duration_s:
@@ -97,7 +99,7 @@ def main():
             time.sleep(args.think_s)  # the model thinks; the robot keeps moving
             points = plan_in_anchor_frame(x, y, yaw, args.goal, args.horizon_m, args.spacing_m)
             path = to_path(Time(sec=stamp.sec, nanosec=stamp.nanosec), points)
-            publisher.put(TYPES.serialize_cdr(path, "nav_msgs/msg/Path"))
+            publisher.put(bytes(TYPES.serialize_cdr(path, "nav_msgs/msg/Path")))
             sent += 1
         print(f"published {sent} paths")
 

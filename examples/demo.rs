@@ -4,11 +4,12 @@
 //! Each seed runs twice at the same time, under two namespaces of one Zenoh router: the daemon in
 //! AsyncShield mode (re-projection + the embedded policy) and in Naive mode (the same daemon, packets taken as
 //! if made at their arrival). Both see the same world, the same VLA and the same network decisions. At the
-//! end it prints an outcome table and writes a trajectory PNG and one MCAP per episode.
+//! end it prints an outcome table and writes a trajectory PNG, one simulator MCAP per episode and the
+//! daemons' own flight recordings.
 //!
 //! ```text
-//! cargo run --release --example demo                      # 3 seeds of paper-eval-mixed, ~1 min
-//! cargo run --release --example demo -- --episodes 5 --profile jitter --out out/jitter
+//! cargo run --example demo                      # 2 seeds of paper-eval-mixed, ~1 min
+//! cargo run --example demo -- --episodes 5 --profile jitter --no-governor --out out/jitter
 //! ```
 
 use std::path::PathBuf;
@@ -35,8 +36,8 @@ struct Args {
     /// Default: the scenario's.
     #[arg(long)]
     profile: Option<String>,
-    /// Episodes (seeds) per mode.
-    #[arg(long, default_value_t = 3)]
+    /// Episodes (seeds) per mode; each lasts up to the scenario's 30 s time limit, both modes at once.
+    #[arg(long, default_value_t = 2)]
     episodes: u64,
     /// Index of the first episode in the scenario's seed list.
     #[arg(long, default_value_t = 0)]
@@ -56,7 +57,8 @@ struct Args {
     /// Router endpoint (default: a free port on 127.0.0.1).
     #[arg(long)]
     router: Option<String>,
-    /// Output folder: trajectories.png, summary.md, seed<S>-<mode>.mcap.
+    /// Output folder: trajectories.png, summary.md, seed<S>-<mode>.mcap (the simulator's view: ground truth,
+    /// scans, plans) and recordings/<mode>/ (the daemon's flight recorder; `asyncshield replay` re-runs them).
     #[arg(long, default_value = "out/demo")]
     out: PathBuf,
 }
@@ -145,7 +147,7 @@ fn main() -> anyhow::Result<()> {
                 },
                 governor: !args.no_governor,
                 policy: args.policy.clone(),
-                recordings: None,
+                recordings: Some(args.out.join("recordings").join(mode_name(mode))),
                 startup_timeout: Duration::from_secs(20),
             };
             let (shield, naive) = (settings(Mode::Asyncshield), settings(Mode::Naive));
@@ -196,10 +198,12 @@ fn main() -> anyhow::Result<()> {
     let summary = args.out.join("summary.md");
     std::fs::write(&summary, format!("{table}\n"))?;
     println!(
-        "wrote {} (rows: seeds, columns: asyncshield | naive), {}, {} MCAP file(s) in {:.0} s",
+        "wrote {} (rows: seeds, columns: asyncshield | naive), {}, {} simulator MCAP file(s) and the daemons' \
+         recordings in {} · {:.0} s",
         png.display(),
         summary.display(),
         traces.len(),
+        args.out.join("recordings").display(),
         started.elapsed().as_secs_f64()
     );
     Ok(())

@@ -191,27 +191,33 @@ impl LiveEpisode {
     }
 }
 
-/// The daemon configuration for `episode`: the robot's chassis, radius and laser mount, client of the
-/// router, under the namespace.
-pub fn daemon_config(settings: &LiveSettings, episode: &Episode) -> DaemonConfig {
+/// The daemon configuration that fits `episode`'s robot — chassis, radius (policy and governor footprint),
+/// laser mount — as a client of `router` under `namespace`; everything else at the daemon's defaults.
+pub fn robot_daemon_config(episode: &Episode, router: &str, namespace: &str) -> DaemonConfig {
     let context = episode.method_context();
-    let lidar = &settings.scenario.lidar;
+    let lidar = &episode.scenario().lidar;
     let mut c = DaemonConfig::default();
     c.zenoh.mode = "client".into();
-    c.zenoh.connect = vec![settings.router.clone()];
+    c.zenoh.connect = vec![router.to_owned()];
     c.zenoh.multicast_scouting = false;
-    c.zenoh.namespace = settings.namespace.clone();
-    c.control.mode = settings.mode;
+    c.zenoh.namespace = namespace.to_owned();
     c.chassis = context.chassis;
     c.policy.robot_radius_m = context.robot_radius_m;
-    c.governor.enabled = settings.governor;
     c.governor.footprint_radius_m = context.robot_radius_m;
-    c.policy.file = settings.policy.clone();
     c.laser = LaserConfig {
         x_m: lidar.mount_x_m,
         y_m: lidar.mount_y_m,
         yaw_rad: lidar.mount_yaw_rad,
     };
+    c
+}
+
+/// [`robot_daemon_config`] with the settings' mode, governor, policy and recorder.
+pub fn daemon_config(settings: &LiveSettings, episode: &Episode) -> DaemonConfig {
+    let mut c = robot_daemon_config(episode, &settings.router, &settings.namespace);
+    c.control.mode = settings.mode;
+    c.governor.enabled = settings.governor;
+    c.policy.file = settings.policy.clone();
     if let Some(dir) = &settings.recordings {
         c.recorder.enabled = true;
         c.recorder.dir = dir.clone();
@@ -312,8 +318,12 @@ pub async fn run_episode(
     })
 }
 
-/// Waits until a subscriber to `key` is known to `session` (bounded).
-async fn wait_for_subscriber(
+/// Waits until a subscriber to `key` is known to `session`, for at most `timeout`; `who` names it in the
+/// error.
+///
+/// # Errors
+/// [`LiveError::NotReady`] on time-out, [`LiveError::Zenoh`] when the probe cannot be declared.
+pub async fn wait_for_subscriber(
     session: &zenoh::Session,
     key: &str,
     who: &'static str,
@@ -340,7 +350,7 @@ async fn wait_for_subscriber(
 }
 
 /// The robot clock's origin: the wall clock now (a real robot stamps with its system time).
-fn robot_epoch() -> Stamp {
+pub fn robot_epoch() -> Stamp {
     let since_unix = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .unwrap_or_default();

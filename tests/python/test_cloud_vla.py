@@ -1,0 +1,60 @@
+"""The Python cloud client drives the real daemon: examples/cloud_vla.py (eclipse-zenoh + rosbags CDR) against
+the simulated robot (examples/sim_robot, which hosts the Zenoh router) and the `asyncshield` daemon binary,
+three processes on loopback. In an empty map its straight-line "VLA" must bring the robot to the goal.
+
+The binaries are the debug builds in $CARGO_TARGET_DIR (scripts/test-all builds them before pytest runs).
+"""
+
+import json
+import os
+import re
+import socket
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2]
+TARGET = Path(os.environ.get("CARGO_TARGET_DIR", ROOT / "target")) / "debug"
+
+
+def binary(path):
+    exe = TARGET / path
+    assert exe.exists(), f"{exe} is missing: build it with scripts/test-all (or cargo build --example sim_robot; cargo build -p asyncshield-daemon)"
+    return str(exe)
+
+
+def free_endpoint():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
+
+
+def test_python_cloud_client_brings_the_robot_to_its_goal_through_the_daemon(tmp_path):
+    endpoint = free_endpoint()
+    config, summary = tmp_path / "robot.toml", tmp_path / "summary.jsonl"
+    robot = subprocess.Popen(
+        [binary("examples/sim_robot"), "--listen", endpoint, "--scenario", str(ROOT / "tests/scenarios/live-open.toml"),
+         "--first-episode", "1", "--daemon-config", str(config), "--summary-json", str(summary), "--wait-s", "60"],
+        stdout=subprocess.PIPE, text=True)
+    daemon = cloud = None
+    try:
+        goal_line = robot.stdout.readline()
+        match = re.search(r"goal_odom_m (\S+) (\S+)", goal_line)
+        assert match, f"robot did not announce its goal: {goal_line!r}"
+        daemon = subprocess.Popen([binary("asyncshield"), "run", "-c", str(config)], stderr=subprocess.DEVNULL)
+        cloud = subprocess.Popen(
+            [sys.executable, str(ROOT / "examples/cloud_vla.py"), "--connect", endpoint,
+             "--goal", match.group(1), match.group(2), "--duration-s", "60"],
+            stdout=subprocess.PIPE, text=True)
+        robot_out, _ = robot.communicate(timeout=90)
+        assert robot.returncode == 0, robot_out
+        episode = json.loads(summary.read_text().splitlines()[0])
+        assert episode["outcome"] == "success", (episode, robot_out)
+        assert episode["commands_received"] > 0 and episode["commands_rejected"] == 0, episode
+    finally:
+        for p in (cloud, daemon, robot):
+            if p is not None and p.poll() is None:
+                p.terminate()
+                p.wait(timeout=10)
+    # SIGTERM is a clean stop for the daemon.
+    assert daemon.returncode == 0
