@@ -1239,3 +1239,48 @@ mod recorder {
         assert_eq!(code, Some(0), "{text}");
     }
 }
+
+/// The shipped unit passes `systemd-analyze verify` with its `ExecStart` pointed at the built binary. Verify
+/// exits 0 even for values it ignores ("Failed to parse …, ignoring"), so any output is a failure too. Machines
+/// without systemd cannot run it and say so.
+#[test]
+fn the_deploy_unit_passes_systemd_analyze_verify() {
+    let Ok(probe) = std::process::Command::new("systemd-analyze")
+        .arg("--version")
+        .output()
+    else {
+        eprintln!("systemd-analyze is not installed: unit not verified on this machine");
+        return;
+    };
+    assert!(probe.status.success());
+    let unit = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../deploy/asyncshield.service"
+    ))
+    .unwrap();
+    assert!(unit.contains("ExecStart=/usr/local/bin/asyncshield run"));
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("asyncshield.service");
+    std::fs::write(
+        &path,
+        unit.replace(
+            "/usr/local/bin/asyncshield",
+            env!("CARGO_BIN_EXE_asyncshield"),
+        ),
+    )
+    .unwrap();
+    let out = std::process::Command::new("systemd-analyze")
+        .arg("verify")
+        .arg(&path)
+        .output()
+        .unwrap();
+    let report = format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        out.status.success() && report.trim().is_empty(),
+        "systemd-analyze verify: {report}"
+    );
+}
