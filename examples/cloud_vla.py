@@ -87,6 +87,7 @@ def main():
     with zenoh.open(conf) as session:
         session.declare_subscriber(prefix + "odom", on_odom)
         publisher = session.declare_publisher(prefix + args.key)
+        print(f"ready: planning on {prefix}odom, publishing on {prefix + args.key}", flush=True)
         started = time.monotonic()
         sent = 0
         while not args.duration_s or time.monotonic() - started < args.duration_s:

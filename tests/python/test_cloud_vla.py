@@ -41,15 +41,21 @@ def test_python_cloud_client_brings_the_robot_to_its_goal_through_the_daemon(tmp
         goal_line = robot.stdout.readline()
         match = re.search(r"goal_odom_m (\S+) (\S+)", goal_line)
         assert match, f"robot did not announce its goal: {goal_line!r}"
-        daemon = subprocess.Popen([binary("asyncshield"), "run", "-c", str(config)], stderr=subprocess.DEVNULL)
+        # The cloud first (Python and rosbags take seconds to start on a loaded machine), then the daemon:
+        # the robot's episode clock starts when the daemon subscribes.
         cloud = subprocess.Popen(
             [sys.executable, str(ROOT / "examples/cloud_vla.py"), "--connect", endpoint,
-             "--goal", match.group(1), match.group(2), "--duration-s", "60"],
+             "--goal", match.group(1), match.group(2), "--duration-s", "120"],
             stdout=subprocess.PIPE, text=True)
+        ready = cloud.stdout.readline()
+        assert ready.startswith("ready"), f"cloud did not start: {ready!r}"
+        daemon_log = open(tmp_path / "daemon.log", "w")
+        daemon = subprocess.Popen([binary("asyncshield"), "run", "-c", str(config)], stderr=daemon_log)
         robot_out, _ = robot.communicate(timeout=90)
         assert robot.returncode == 0, robot_out
         episode = json.loads(summary.read_text().splitlines()[0])
-        assert episode["outcome"] == "success", (episode, robot_out)
+        diagnosis = (episode, robot_out, (tmp_path / "daemon.log").read_text()[-3000:])
+        assert episode["outcome"] == "success", diagnosis
         assert episode["commands_received"] > 0 and episode["commands_rejected"] == 0, episode
     finally:
         for p in (cloud, daemon, robot):
