@@ -1,0 +1,216 @@
+//! asyncshield-daemon's per-message and per-tick cost: the CDR codec of each input and one warm
+//! `Pipeline::tick`.
+//!
+//! Run: `cargo bench --bench daemon`. `tick_embedded` runs the embedded trained adapter
+//! (`asyncshield_daemon::pipeline::EMBEDDED_POLICY`, what `Config::default()` loads); `tick_fixture` the
+//! daemon's test fixture (`crates/daemon/tests/fixtures/lookahead_fixture.onnx`, a MatMul + Clip, not a
+//! policy), which leaves mostly the pipeline's own cost. Both go through tract. Whole-process CPU, RSS and
+//! scan → cmd_vel latency on loopback: `crates/daemon/examples/load.rs`.
+//!
+//! Every benchmark runs twice, as in `benches/core.rs`: with criterion's wall clock, and as `on_cpu/…`
+//! with the benchmark thread's CPU time (`CLOCK_THREAD_CPUTIME_ID`), which leaves out the time the thread
+//! sat preempted on a shared machine.
+
+use asyncshield::core::math::quaternion_from_yaw;
+use asyncshield::core::stamp::Stamp;
+use asyncshield::daemon::config::Config;
+use asyncshield::daemon::msg::{self, Message};
+use asyncshield::daemon::pipeline::{InputKind, Pipeline};
+use asyncshield::daemon::status::State;
+use criterion::measurement::{Measurement, ValueFormatter, WallTime};
+use criterion::{Criterion, criterion_group, criterion_main};
+use rustix::time::{ClockId, clock_gettime};
+use std::hint::black_box;
+
+const MS: i64 = 1_000_000;
+/// Robot-clock stamps (nanoseconds since the Unix epoch, as a real robot sends).
+const EPOCH_NS: i64 = 1_700_000_000_000_000_000;
+const MAX_LEN: usize = 1 << 20;
+const FIXTURE: &str = concat!(
+    env!("CARGO_MANIFEST_DIR"),
+    "/crates/daemon/tests/fixtures/lookahead_fixture.onnx"
+);
+
+fn header(stamp_ns: i64, frame: &str) -> msg::Header {
+    let (sec, nanosec) = Stamp(EPOCH_NS + stamp_ns).to_ros().unwrap();
+    msg::Header {
+        stamp: msg::Time { sec, nanosec },
+        frame_id: frame.into(),
+    }
+}
+
+/// Odometry at `x` metres along a gentle arc (yaw 0.01 rad per metre).
+fn odom(stamp_ns: i64, x: f64) -> Vec<u8> {
+    let mut o = msg::Odometry {
+        header: header(stamp_ns, "odom"),
+        child_frame_id: "base_link".into(),
+        ..Default::default()
+    };
+    o.pose.pose.position.x = x;
+    let [qx, qy, qz, qw] = quaternion_from_yaw(0.01 * x);
+    o.pose.pose.orientation = msg::Quaternion {
+        x: qx,
+        y: qy,
+        z: qz,
+        w: qw,
+    };
+    o.to_cdr()
+}
+
+/// A full-turn 144-beam scan of a room with some structure, with intensities.
+fn scan(stamp_ns: i64) -> Vec<u8> {
+    let n = 144;
+    let inc = std::f32::consts::TAU / n as f32;
+    msg::LaserScan {
+        header: header(stamp_ns, "laser"),
+        angle_min: -std::f32::consts::PI,
+        angle_max: -std::f32::consts::PI + inc * (n - 1) as f32,
+        angle_increment: inc,
+        scan_time: 0.05,
+        range_min: 0.05,
+        range_max: 10.0,
+        ranges: (0..n).map(|i| 1.5 + (i % 13) as f32 * 0.25).collect(),
+        intensities: vec![100.0; n],
+        ..Default::default()
+    }
+    .to_cdr()
+}
+
+/// A 12-pose packet curving left, anchored at `anchor_ns`.
+fn path(anchor_ns: i64) -> Vec<u8> {
+    let h = header(anchor_ns, "base_link");
+    let poses = (1..=12)
+        .map(|i| msg::PoseStamped {
+            header: h.clone(),
+            pose: msg::Pose {
+                position: msg::Point {
+                    x: 0.25 * f64::from(i),
+                    y: 0.02 * f64::from(i * i),
+                    z: 0.0,
+                },
+                orientation: msg::Quaternion {
+                    w: 1.0,
+                    ..Default::default()
+                },
+            },
+        })
+        .collect();
+    msg::Path { header: h, poses }.to_cdr()
+}
+
+/// A pipeline in `tracking`: 2 s of 50 Hz odometry, one scan, one packet anchored 0.6 s back.
+fn warm_pipeline(config: &Config) -> Pipeline {
+    let mut pipeline = Pipeline::from_config(config).unwrap();
+    for i in 0..=100 {
+        let t = i * 20 * MS;
+        pipeline.on_input(InputKind::Odometry, t, &odom(t, 0.01 * i as f64));
+    }
+    pipeline.on_input(InputKind::Scan, 2000 * MS, &scan(2000 * MS));
+    pipeline.on_input(InputKind::Intent, 2000 * MS, &path(1400 * MS));
+    let out = pipeline.tick(2000 * MS);
+    assert_eq!(
+        out.state,
+        State::Tracking,
+        "the benchmark pipeline must track"
+    );
+    pipeline
+}
+
+/// Criterion measurement of the benchmark thread's CPU time (`CLOCK_THREAD_CPUTIME_ID`), in nanoseconds.
+struct OnCpuTime;
+
+fn thread_cpu_ns() -> u64 {
+    let t = clock_gettime(ClockId::ThreadCPUTime);
+    t.tv_sec as u64 * 1_000_000_000 + t.tv_nsec as u64
+}
+
+impl Measurement for OnCpuTime {
+    type Intermediate = u64;
+    type Value = u64;
+
+    fn start(&self) -> u64 {
+        thread_cpu_ns()
+    }
+
+    fn end(&self, started: u64) -> u64 {
+        thread_cpu_ns().saturating_sub(started)
+    }
+
+    fn add(&self, a: &u64, b: &u64) -> u64 {
+        a + b
+    }
+
+    fn zero(&self) -> u64 {
+        0
+    }
+
+    fn to_f64(&self, value: &u64) -> f64 {
+        *value as f64
+    }
+
+    fn formatter(&self) -> &dyn ValueFormatter {
+        // Values are nanoseconds, exactly what the wall-clock formatter expects.
+        const WALL: &WallTime = &WallTime;
+        WALL.formatter()
+    }
+}
+
+fn benches<M: Measurement + 'static>(c: &mut Criterion<M>, prefix: &str) {
+    let (o, s, p) = (odom(0, 1.0), scan(0), path(0));
+    c.bench_function(&format!("{prefix}daemon/decode_odometry"), |b| {
+        b.iter(|| msg::Odometry::from_cdr(black_box(&o), MAX_LEN).unwrap())
+    });
+    c.bench_function(&format!("{prefix}daemon/decode_scan_144"), |b| {
+        b.iter(|| msg::LaserScan::from_cdr(black_box(&s), MAX_LEN).unwrap())
+    });
+    c.bench_function(&format!("{prefix}daemon/decode_path_12"), |b| {
+        b.iter(|| msg::Path::from_cdr(black_box(&p), MAX_LEN).unwrap())
+    });
+    let twist = msg::Twist {
+        linear: msg::Vector3 {
+            x: 0.42,
+            ..Default::default()
+        },
+        angular: msg::Vector3 {
+            z: -0.13,
+            ..Default::default()
+        },
+    };
+    c.bench_function(&format!("{prefix}daemon/encode_twist"), |b| {
+        b.iter(|| black_box(&twist).to_cdr())
+    });
+
+    // Ticking at a fixed `now` re-runs the whole path each time (watchdogs, re-projection, resampling,
+    // observation, policy, controller, governor over the scan's points, encoding); with dt = 0 the
+    // controller holds the last command, which costs the same.
+    let now = 2010 * MS;
+    let mut embedded = warm_pipeline(&Config::default());
+    c.bench_function(&format!("{prefix}daemon/on_scan_144"), |b| {
+        b.iter(|| embedded.on_input(InputKind::Scan, 2000 * MS, black_box(&s)))
+    });
+    c.bench_function(&format!("{prefix}daemon/tick_embedded"), |b| {
+        b.iter(|| embedded.tick(black_box(now)))
+    });
+    let mut config = Config::default();
+    config.policy.file = Some(FIXTURE.into());
+    let mut fixture = warm_pipeline(&config);
+    c.bench_function(&format!("{prefix}daemon/tick_fixture"), |b| {
+        b.iter(|| fixture.tick(black_box(now)))
+    });
+}
+
+fn wall_clock(c: &mut Criterion) {
+    benches(c, "");
+}
+
+fn on_cpu(c: &mut Criterion<OnCpuTime>) {
+    benches(c, "on_cpu/");
+}
+
+criterion_group!(wall_clock_benches, wall_clock);
+criterion_group! {
+    name = on_cpu_benches;
+    config = Criterion::default().with_measurement(OnCpuTime);
+    targets = on_cpu
+}
+criterion_main!(wall_clock_benches, on_cpu_benches);
