@@ -2,8 +2,9 @@
 //! inputs and ticks, with a real ONNX policy through tract: the test fixture
 //! (`crates/daemon/tests/fixtures/lookahead_fixture.onnx`) or the embedded trained adapter, on a fuzzed
 //! configuration (chassis kind, mode, `Twist`/`TwistStamped`, governor, laser mount, robot radius, payload
-//! bound). Inputs are well-formed messages built from a few numbers (so the fuzzer reaches `tracking`),
-//! messages with arbitrary field values (NaN, ±inf, absurd stamps and geometries) and raw bytes.
+//! bound, intent timeout). Inputs are well-formed messages built from a few numbers (so the fuzzer reaches
+//! `tracking`), messages with arbitrary field values (NaN, ±inf, absurd stamps and geometries) and raw
+//! bytes.
 //!
 //! Invariants, checked on every tick:
 //! - nothing panics;
@@ -96,6 +97,9 @@ struct Setup {
     laser_cm_mrad: (i8, i8, i16),
     /// `policy.robot_radius_m` − 0.3 m, in cm.
     radius_delta_cm: i8,
+    /// `watchdog.intent_timeout_s` in units of 20 ms (0 = the default 2.5 s), so `intent_expired` is
+    /// reachable without keeping odometry and scans alive for seconds.
+    intent_timeout_20ms: u8,
 }
 
 #[derive(Arbitrary, Debug)]
@@ -182,6 +186,9 @@ fn config(s: &Setup) -> Config {
     c.policy.robot_radius_m = 0.3 + f64::from(s.radius_delta_cm) * 0.01;
     if s.small_payload_limit {
         c.input.max_payload_bytes = 512;
+    }
+    if s.intent_timeout_20ms != 0 {
+        c.watchdog.intent_timeout_s = f64::from(s.intent_timeout_20ms) * 0.02;
     }
     let (x, y, yaw) = s.laser_cm_mrad;
     c.laser.x_m = f64::from(x) * 0.01;
