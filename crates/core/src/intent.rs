@@ -24,6 +24,9 @@ pub struct IntentConfig {
     pub start_at_anchor_origin: bool,
     /// Packets with more waypoints are refused (bounds work and memory per packet).
     pub max_waypoints: usize,
+    /// Packets with a waypoint farther than this from the anchor are refused, m. A local plan reaches metres;
+    /// finite but absurd coordinates (1e300) would overflow the path's arc lengths to infinity.
+    pub max_range_m: f64,
 }
 
 impl Default for IntentConfig {
@@ -32,6 +35,7 @@ impl Default for IntentConfig {
             spacing_m: 0.2,
             start_at_anchor_origin: true,
             max_waypoints: 1024,
+            max_range_m: 1000.0,
         }
     }
 }
@@ -46,6 +50,12 @@ pub enum PacketRejected {
     /// Waypoint `index` has a NaN or infinite coordinate.
     #[error("waypoint {index} is not finite")]
     NonFinite {
+        /// Offending waypoint.
+        index: usize,
+    },
+    /// Waypoint `index` lies beyond [`IntentConfig::max_range_m`] of the anchor.
+    #[error("waypoint {index} is out of range")]
+    OutOfRange {
         /// Offending waypoint.
         index: usize,
     },
@@ -116,6 +126,12 @@ impl Intent {
             .position(|p| !(p.x.is_finite() && p.y.is_finite()))
         {
             return Err(PacketRejected::NonFinite { index });
+        }
+        if let Some(index) = waypoints
+            .iter()
+            .position(|p| p.coords.norm() > config.max_range_m)
+        {
+            return Err(PacketRejected::OutOfRange { index });
         }
         let mut path = Vec::with_capacity(waypoints.len() + 1);
         if config.start_at_anchor_origin {
@@ -203,7 +219,8 @@ impl Intent {
             let (a, b) = (self.path[i], self.path[i + 1]);
             let (s_a, s_b) = (self.cumulative_m[i], self.cumulative_m[i + 1]);
             let length = s_b - s_a;
-            if length <= 0.0 {
+            // A NaN length (overflowed coordinates) would make `clamp` below panic.
+            if length.is_nan() || length <= 0.0 {
                 continue;
             }
             let along = ((robot - a).dot(&(b - a)) / length).clamp(0.0, length);
@@ -401,6 +418,20 @@ mod tests {
         for (i, p) in look.points.iter().enumerate() {
             assert_relative_eq!(*p, Point::new(0.2 * (i + 1) as f64, -0.1), epsilon = 1e-12);
         }
+    }
+
+    #[test]
+    fn absurd_coordinates_are_refused_and_never_reach_the_arithmetic() {
+        let config = IntentConfig::default();
+        let huge = [Point::new(1.0, 0.0), Point::new(1e300, -1e300)];
+        assert_eq!(
+            Intent::new(Stamp(0), Pose::identity(), &huge, &config).unwrap_err(),
+            PacketRejected::OutOfRange { index: 1 }
+        );
+        let far = [Point::new(config.max_range_m * 0.99, 0.0)];
+        let mut intent = Intent::new(Stamp(0), Pose::identity(), &far, &config).unwrap();
+        let look = intent.lookahead(&Pose::identity(), 0.2);
+        assert!(look.points.iter().all(|p| p.x.is_finite() && p.y.is_finite()));
     }
 
     #[test]

@@ -547,6 +547,7 @@ fn packet_reason(e: &PacketRejected) -> &'static str {
     match e {
         PacketRejected::Empty => "empty",
         PacketRejected::NonFinite { .. } => "non_finite",
+        PacketRejected::OutOfRange { .. } => "out_of_range",
         PacketRejected::TooManyWaypoints { .. } => "too_many_points",
         PacketRejected::OlderAnchor { .. } => "older_anchor",
         PacketRejected::AnchorLookup(LookupError::Empty) => "no_odometry",
