@@ -168,7 +168,8 @@ async fn main() -> anyhow::Result<()> {
     let warmup = Duration::from_secs(3);
     let mut scan_times = Vec::new();
     let mut cpu0 = None;
-    let mut interval = tokio::time::interval(Duration::from_millis(20));
+    // A 10 ms base period: odometry every 2nd step (50 Hz), scans every 5th (20 Hz), packets every 33rd (3 Hz).
+    let mut interval = tokio::time::interval(Duration::from_millis(10));
     for i in 0u64.. {
         interval.tick().await;
         let now = Instant::now();
@@ -178,10 +179,12 @@ async fn main() -> anyhow::Result<()> {
         if cpu0.is_none() && now - start > warmup {
             cpu0 = Some((proc_stats(pid)?.0, now));
         }
-        odom_pub
-            .put(odom(robot_ns(now)))
-            .await
-            .map_err(|e| anyhow::anyhow!("{e}"))?;
+        if i % 2 == 0 {
+            odom_pub
+                .put(odom(robot_ns(now)))
+                .await
+                .map_err(|e| anyhow::anyhow!("{e}"))?;
+        }
         if i % 5 == 0 {
             let t = Instant::now();
             scan_pub
@@ -192,7 +195,7 @@ async fn main() -> anyhow::Result<()> {
                 scan_times.push(t);
             }
         }
-        if i % 17 == 0 {
+        if i % 33 == 0 {
             intent_pub
                 .put(path(robot_ns(now) - 400_000_000))
                 .await
