@@ -431,7 +431,11 @@ mod tests {
         let far = [Point::new(config.max_range_m * 0.99, 0.0)];
         let mut intent = Intent::new(Stamp(0), Pose::identity(), &far, &config).unwrap();
         let look = intent.lookahead(&Pose::identity(), 0.2);
-        assert!(look.points.iter().all(|p| p.x.is_finite() && p.y.is_finite()));
+        assert!(
+            look.points
+                .iter()
+                .all(|p| p.x.is_finite() && p.y.is_finite())
+        );
     }
 
     #[test]
