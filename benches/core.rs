@@ -8,6 +8,8 @@
 //! CPU time (`CLOCK_THREAD_CPUTIME_ID`), which leaves out the time the thread sat preempted — on a shared
 //! 2-core machine that time, not the code, dominates wall-clock medians.
 
+mod on_cpu;
+
 use asyncshield::core::controller::{Chassis, Controller, TrackingGains};
 use asyncshield::core::governor::{GovernorConfig, govern};
 use asyncshield::core::intent::{Intent, IntentConfig};
@@ -19,9 +21,9 @@ use asyncshield::core::policy::{OnnxPolicy, Policy, fixtures};
 use asyncshield::core::pose_buffer::PoseBuffer;
 use asyncshield::core::scan::LaserScan;
 use asyncshield::core::stamp::Stamp;
-use criterion::measurement::{Measurement, ValueFormatter, WallTime};
+use criterion::measurement::Measurement;
 use criterion::{Criterion, criterion_group, criterion_main};
-use rustix::time::{ClockId, clock_gettime};
+use on_cpu::OnCpuTime;
 use std::f32::consts::PI;
 use std::hint::black_box;
 use tract_onnx::prelude::Framework;
@@ -109,45 +111,6 @@ fn dense(x: &[f32], weights: &[f32], bias: &[f32], out: &mut [f32]) {
         for (o, w) in out.iter_mut().zip(row) {
             *o += xi * w;
         }
-    }
-}
-
-/// Criterion measurement of the benchmark thread's CPU time (`CLOCK_THREAD_CPUTIME_ID`), in nanoseconds.
-struct OnCpuTime;
-
-fn thread_cpu_ns() -> u64 {
-    let t = clock_gettime(ClockId::ThreadCPUTime);
-    t.tv_sec as u64 * 1_000_000_000 + t.tv_nsec as u64
-}
-
-impl Measurement for OnCpuTime {
-    type Intermediate = u64;
-    type Value = u64;
-
-    fn start(&self) -> u64 {
-        thread_cpu_ns()
-    }
-
-    fn end(&self, started: u64) -> u64 {
-        thread_cpu_ns().saturating_sub(started)
-    }
-
-    fn add(&self, a: &u64, b: &u64) -> u64 {
-        a + b
-    }
-
-    fn zero(&self) -> u64 {
-        0
-    }
-
-    fn to_f64(&self, value: &u64) -> f64 {
-        *value as f64
-    }
-
-    fn formatter(&self) -> &dyn ValueFormatter {
-        // Values are nanoseconds, exactly what the wall-clock formatter expects.
-        const WALL: &WallTime = &WallTime;
-        WALL.formatter()
     }
 }
 

@@ -11,15 +11,17 @@
 //! with the benchmark thread's CPU time (`CLOCK_THREAD_CPUTIME_ID`), which leaves out the time the thread
 //! sat preempted on a shared machine.
 
+mod on_cpu;
+
 use asyncshield::core::math::quaternion_from_yaw;
 use asyncshield::core::stamp::Stamp;
 use asyncshield::daemon::config::Config;
 use asyncshield::daemon::msg::{self, Message};
 use asyncshield::daemon::pipeline::{InputKind, Pipeline};
 use asyncshield::daemon::status::State;
-use criterion::measurement::{Measurement, ValueFormatter, WallTime};
+use criterion::measurement::Measurement;
 use criterion::{Criterion, criterion_group, criterion_main};
-use rustix::time::{ClockId, clock_gettime};
+use on_cpu::OnCpuTime;
 use std::hint::black_box;
 
 const MS: i64 = 1_000_000;
@@ -114,45 +116,6 @@ fn warm_pipeline(config: &Config) -> Pipeline {
         "the benchmark pipeline must track"
     );
     pipeline
-}
-
-/// Criterion measurement of the benchmark thread's CPU time (`CLOCK_THREAD_CPUTIME_ID`), in nanoseconds.
-struct OnCpuTime;
-
-fn thread_cpu_ns() -> u64 {
-    let t = clock_gettime(ClockId::ThreadCPUTime);
-    t.tv_sec as u64 * 1_000_000_000 + t.tv_nsec as u64
-}
-
-impl Measurement for OnCpuTime {
-    type Intermediate = u64;
-    type Value = u64;
-
-    fn start(&self) -> u64 {
-        thread_cpu_ns()
-    }
-
-    fn end(&self, started: u64) -> u64 {
-        thread_cpu_ns().saturating_sub(started)
-    }
-
-    fn add(&self, a: &u64, b: &u64) -> u64 {
-        a + b
-    }
-
-    fn zero(&self) -> u64 {
-        0
-    }
-
-    fn to_f64(&self, value: &u64) -> f64 {
-        *value as f64
-    }
-
-    fn formatter(&self) -> &dyn ValueFormatter {
-        // Values are nanoseconds, exactly what the wall-clock formatter expects.
-        const WALL: &WallTime = &WallTime;
-        WALL.formatter()
-    }
 }
 
 fn benches<M: Measurement + 'static>(c: &mut Criterion<M>, prefix: &str) {
