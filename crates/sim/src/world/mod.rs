@@ -339,7 +339,7 @@ impl Obstacle {
 
     /// Whether `p` is within `radius_m` of the obstacle.
     pub fn is_within(&self, p: &Point, radius_m: f64) -> bool {
-        self.bound().distance_to(p) <= radius_m
+        self.bound().is_within(p, radius_m)
             && self.placed.iter().any(|part| part.is_within(p, radius_m))
     }
 

@@ -32,6 +32,52 @@ impl Disc {
     pub fn distance_to(&self, p: &Point) -> f64 {
         ((p.x - self.x).hypot(p.y - self.y) - self.r).max(0.0)
     }
+
+    /// Exactly `self.distance_to(p) <= radius_m`, bit for bit, but without `hypot` unless `p` lies within a
+    /// relative [`CLEAR_MARGIN`] of the boundary: see [`clearly_within`].
+    #[inline]
+    pub fn is_within(&self, p: &Point, radius_m: f64) -> bool {
+        let (dx, dy) = (p.x - self.x, p.y - self.y);
+        if radius_m >= 0.0
+            && self.r >= 0.0
+            && let Some(answer) = clearly_within(dx * dx + dy * dy, self.r + radius_m)
+        {
+            return answer;
+        }
+        (dx.hypot(dy) - self.r).max(0.0) <= radius_m
+    }
+}
+
+/// Relative margin around a comparison boundary outside which a squared-distance comparison decides a
+/// `hypot` comparison exactly.
+///
+/// The rounding errors of `hypot` (< 1 ulp), of the squares and of the subtractions are below 1e-15
+/// relative, six orders of magnitude inside this margin, so a squared distance outside
+/// `[(reach·(1 − m))², (reach·(1 + m))²]` gets the same answer as the `hypot` form; only points inside that
+/// thin shell pay for the `hypot`.
+pub(crate) const CLEAR_MARGIN: f64 = 1e-9;
+
+/// Decides `sqrt(distance2) <= reach` (with `hypot` rounding) from the squared distance alone when the
+/// answer is clear: `Some(true)` well inside, `Some(false)` well outside, `None` within [`CLEAR_MARGIN`] of
+/// the boundary (or for a `reach` outside `[1e-100, 1e100]`, where squares could under- or overflow), where
+/// the caller must use its exact formula.
+///
+/// For `hypot(dx, dy) - r <= radius` (with `radius ≥ 0`), pass `reach = r + radius`: `hypot − r` is
+/// rounded once more, which the margin covers as long as `r ≥ 0`.
+#[inline]
+pub(crate) fn clearly_within(distance2: f64, reach: f64) -> Option<bool> {
+    if !(1e-100..=1e100).contains(&reach) {
+        return None;
+    }
+    let outer = reach * (1.0 + CLEAR_MARGIN);
+    let inner = reach * (1.0 - CLEAR_MARGIN);
+    if distance2 > outer * outer {
+        Some(false)
+    } else if distance2 < inner * inner {
+        Some(true)
+    } else {
+        None
+    }
 }
 
 /// The half-plane `nx·x + ny·y ≤ offset` bounding one polygon edge (unit outward normal).
@@ -212,23 +258,42 @@ impl PlacedPart {
         }
     }
 
-    /// Whether `p` lies within `radius_m` of the part; cheaper than [`Self::distance_to`] when far.
+    /// Whether `p` lies within `radius_m` of the part: exactly `self.distance_to(p) <= radius_m`, bit for
+    /// bit, but cheaper (half-plane rejection, and squared distances where they decide, see
+    /// [`clearly_within`]).
     pub(crate) fn is_within(&self, p: &Point, radius_m: f64) -> bool {
-        if let Self::Polygon { planes, .. } = self {
-            // The signed distance is at least the largest half-plane excess.
-            if planes
-                .iter()
-                .any(|h| h.nx * p.x + h.ny * p.y - h.offset > radius_m)
-            {
-                return false;
+        match self {
+            Self::Circle(disc) => disc.is_within(p, radius_m),
+            Self::Polygon {
+                vertices, planes, ..
+            } => {
+                // The signed distance is at least the largest half-plane excess.
+                let mut outside = f64::MIN;
+                for h in planes {
+                    let excess = h.nx * p.x + h.ny * p.y - h.offset;
+                    if excess > radius_m {
+                        return false;
+                    }
+                    outside = outside.max(excess);
+                }
+                if outside <= 0.0 {
+                    return 0.0 <= radius_m;
+                }
+                if radius_m.is_nan() || radius_m < 0.0 {
+                    return self.distance_to(p) <= radius_m;
+                }
+                // `min_i d_i <= r` is `any_i d_i <= r` (NaN distances count in neither).
+                let n = vertices.len();
+                (0..n).any(|i| segment_within(p, &vertices[i], &vertices[(i + 1) % n], radius_m))
             }
         }
-        self.distance_to(p) <= radius_m
     }
 }
 
-/// Distance from `p` to the segment `[a, b]`.
-pub(crate) fn segment_distance(p: &Point, a: &Point, b: &Point) -> f64 {
+/// The closest point of the segment `[a, b]` to `p`, relative to `p`: the vector whose length is
+/// [`segment_distance`].
+#[inline]
+fn segment_offset(p: &Point, a: &Point, b: &Point) -> (f64, f64) {
     let (ex, ey) = (b.x - a.x, b.y - a.y);
     let (px, py) = (p.x - a.x, p.y - a.y);
     let length2 = ex * ex + ey * ey;
@@ -237,7 +302,20 @@ pub(crate) fn segment_distance(p: &Point, a: &Point, b: &Point) -> f64 {
     } else {
         0.0
     };
-    (px - t * ex).hypot(py - t * ey)
+    (px - t * ex, py - t * ey)
+}
+
+/// Exactly `segment_distance(p, a, b) <= radius_m` for `radius_m ≥ 0`, usually without `hypot`.
+#[inline]
+fn segment_within(p: &Point, a: &Point, b: &Point, radius_m: f64) -> bool {
+    let (qx, qy) = segment_offset(p, a, b);
+    clearly_within(qx * qx + qy * qy, radius_m).unwrap_or_else(|| qx.hypot(qy) <= radius_m)
+}
+
+/// Distance from `p` to the segment `[a, b]`.
+pub(crate) fn segment_distance(p: &Point, a: &Point, b: &Point) -> f64 {
+    let (qx, qy) = segment_offset(p, a, b);
+    qx.hypot(qy)
 }
 
 #[cfg(test)]
