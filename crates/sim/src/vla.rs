@@ -208,8 +208,53 @@ struct CellState {
     g: u32,
     parent: u32,
     closed: bool,
-    /// 0 unknown, 1 free, 2 blocked by a dynamic obstacle.
-    dynamic: u8,
+}
+
+/// Bits of [`VlaEmulator::flags`]. The static bit holds for the episode; the others are what one plan has
+/// learnt about a cell (the world does not move during a plan) and are cleared before the next.
+const STATIC_BLOCKED: u8 = 1;
+const DYNAMIC_KNOWN: u8 = 2;
+const DYNAMIC_BLOCKED: u8 = 4;
+const HARD_KNOWN: u8 = 8;
+const HARD_BLOCKED: u8 = 16;
+
+/// The largest `x` with `x.sqrt() <= r`, so that `d2 > limit` is exactly `d2.sqrt() > r` for every `d2`
+/// (IEEE square roots are correctly rounded, hence monotone); `None` for an `r` that is negative, not
+/// finite, or so large that its square overflows.
+fn squared_limit(r: f64) -> Option<f64> {
+    if !(0.0..1e150).contains(&r) {
+        return None;
+    }
+    let mut x = r * r;
+    while x.sqrt() > r {
+        x = x.next_down();
+    }
+    while x.next_up().sqrt() <= r {
+        x = x.next_up();
+    }
+    Some(x)
+}
+
+/// A dynamic obstacle near the robot and the block of cells outside which it cannot block a cell (its
+/// bounding disc inflated by the plan's clearance, plus a whole cell of slack for rounding).
+#[derive(Debug, Clone, Copy)]
+struct Nearby {
+    index: usize,
+    x0: usize,
+    x1: usize,
+    y0: usize,
+    y1: usize,
+}
+
+impl Nearby {
+    fn covers(&self, x: usize, y: usize) -> bool {
+        x >= self.x0 && x <= self.x1 && y >= self.y0 && y <= self.y1
+    }
+}
+
+/// An open-list entry ordered as the tuple `(f, g, cell)`: one integer compare instead of three.
+fn open_key(f: u32, g: u32, cell: u32) -> u128 {
+    (u128::from(f) << 64) | (u128::from(g) << 32) | u128::from(cell)
 }
 
 /// The emulator of one episode. Reuse it across episodes with [`VlaEmulator::reset`]; it keeps its buffers.
@@ -222,15 +267,20 @@ pub struct VlaEmulator {
     next_capture: Stamp,
     next_id: u64,
     width: usize,
+    height: usize,
     resolution_m: f64,
-    /// Static cells free at `robot_radius + margin`.
-    free: Vec<bool>,
+    /// Per cell: [`STATIC_BLOCKED`] when a static obstacle or a wall is within `robot_radius + margin`, and
+    /// what the current plan has learnt (the other bits; cells listed in `touched`).
+    flags: Vec<u8>,
+    /// Cells whose per-plan bits are set.
+    touched: Vec<u32>,
     /// Cost to the goal over free static cells, in step units.
     field: Vec<u32>,
     cells: Vec<CellState>,
     generation: u32,
-    open: BinaryHeap<Reverse<(u32, u32, u32)>>,
-    nearby: Vec<usize>,
+    /// Open list of [`open_key`]s.
+    open: BinaryHeap<Reverse<u128>>,
+    nearby: Vec<Nearby>,
     cell_path: Vec<u32>,
     raw: Vec<Point>,
     smooth: Vec<Point>,
@@ -257,8 +307,10 @@ impl VlaEmulator {
             next_capture: Stamp(0),
             next_id: 0,
             width: 0,
+            height: 0,
             resolution_m: config.grid_resolution_m,
-            free: Vec::new(),
+            flags: Vec::new(),
+            touched: Vec::new(),
             field: Vec::new(),
             cells: Vec::new(),
             generation: 0,
@@ -285,11 +337,18 @@ impl VlaEmulator {
             self.config.grid_resolution_m,
         );
         self.width = grid.width();
+        self.height = grid.height();
         self.resolution_m = grid.resolution_m();
         let n = grid.width() * grid.height();
-        self.free.clear();
-        self.free
-            .extend((0..n).map(|i| grid.is_free(i % self.width, i / self.width)));
+        self.flags.clear();
+        self.flags.extend((0..n).map(|i| {
+            if grid.is_free(i % self.width, i / self.width) {
+                0
+            } else {
+                STATIC_BLOCKED
+            }
+        }));
+        self.touched.clear();
         self.cells.clear();
         self.cells.resize(n, CellState::default());
         self.generation = 0;
@@ -371,11 +430,34 @@ impl VlaEmulator {
         let inflation_m = self.robot_radius_m + self.config.margin_m;
         let reach_m = self.config.search_radius_m + inflation_m;
         self.nearby.clear();
+        let resolution_m = self.resolution_m;
+        let (width, height) = (self.width, self.height);
         self.nearby
             .extend(world.obstacles().iter().enumerate().filter_map(|(i, o)| {
                 let c = Point::from(o.pose().translation.vector);
-                (o.is_dynamic() && (c - start).norm() <= reach_m + o.bounding_radius_m())
-                    .then_some(i)
+                (o.is_dynamic() && (c - start).norm() <= reach_m + o.bounding_radius_m()).then(
+                    || {
+                        // A cell centre outside this span is more than a cell beyond the inflated
+                        // bounding disc, so `Obstacle::is_within` is false there.
+                        let reach = (o.bounding_radius_m() + inflation_m) * (1.0 + 1e-6);
+                        let span = |centre: f64, cells: usize| {
+                            let lo = ((centre - reach) / resolution_m - 0.5).floor() - 1.0;
+                            let hi = ((centre + reach) / resolution_m - 0.5).ceil() + 1.0;
+                            (
+                                lo.clamp(0.0, cells as f64) as usize,
+                                hi.clamp(0.0, cells as f64) as usize,
+                            )
+                        };
+                        let ((x0, x1), (y0, y1)) = (span(c.x, width), span(c.y, height));
+                        Nearby {
+                            index: i,
+                            x0,
+                            x1,
+                            y0,
+                            y1,
+                        }
+                    },
+                )
             }));
         let complete = self.search(start_cell, &start, world);
         self.raw.clear();
@@ -399,7 +481,7 @@ impl VlaEmulator {
 
     /// Dijkstra from the goal over the free static cells (no corner cutting), into `self.field`.
     fn compute_field(&mut self) {
-        let n = self.free.len();
+        let n = self.flags.len();
         self.field.clear();
         self.field.resize(n, UNREACHABLE);
         let Some(goal) = self.cell_of(&self.goal) else {
@@ -407,24 +489,31 @@ impl VlaEmulator {
         };
         self.open.clear();
         self.field[goal as usize] = 0;
-        self.open.push(Reverse((0, goal, 0)));
-        while let Some(Reverse((cost, cell, _))) = self.open.pop() {
+        self.open.push(Reverse(open_key(0, goal, 0)));
+        while let Some(Reverse(key)) = self.open.pop() {
+            let (cost, cell) = ((key >> 64) as u32, (key >> 32) as u32);
             if cost > self.field[cell as usize] {
                 continue;
             }
+            let (x, y) = self.xy(cell);
             for (dx, dy, step) in NEIGHBOURS {
-                let Some(next) = self.neighbour(cell, dx, dy) else {
+                let Some(next) = self.neighbour_of(x, y, dx, dy) else {
                     continue;
                 };
-                if !self.free[next as usize]
-                    || !self.diagonal_allowed(cell, dx, dy, |c| self.free[c as usize])
+                // A diagonal step needs both straight cells beside it (they exist when `next` does).
+                let free = |c: i64| self.flags[c as usize] & STATIC_BLOCKED == 0;
+                if !free(i64::from(next))
+                    || (dx != 0
+                        && dy != 0
+                        && !(free(i64::from(next) - i64::from(dy) * self.width as i64)
+                            && free(i64::from(next) - i64::from(dx))))
                 {
                     continue;
                 }
                 let candidate = cost + step;
                 if candidate < self.field[next as usize] {
                     self.field[next as usize] = candidate;
-                    self.open.push(Reverse((candidate, next, 0)));
+                    self.open.push(Reverse(open_key(candidate, next, 0)));
                 }
             }
         }
@@ -438,6 +527,10 @@ impl VlaEmulator {
             self.cells.fill(CellState::default());
             self.generation = 1;
         }
+        for &cell in &self.touched {
+            self.flags[cell as usize] &= STATIC_BLOCKED;
+        }
+        self.touched.clear();
         self.open.clear();
         self.cell_path.clear();
         let horizon_units =
@@ -447,12 +540,29 @@ impl VlaEmulator {
         let start_state = self.state(start_cell);
         start_state.g = 0;
         start_state.parent = start_cell;
-        self.open
-            .push(Reverse((self.field[start_cell as usize], 0, start_cell)));
+        self.open.push(Reverse(open_key(
+            self.field[start_cell as usize],
+            0,
+            start_cell,
+        )));
         let (mut best, mut best_h) = (start_cell, self.field[start_cell as usize]);
+        // `norm() > search_radius_m` without the square root.
+        let radius_m = self.config.search_radius_m;
+        let radius_limit = squared_limit(radius_m);
+        let outside_radius = |d2: f64| match radius_limit {
+            Some(limit) => d2 > limit,
+            None => d2.sqrt() > radius_m,
+        };
+        // A cell whose centre is this close to the start (squared) has all eight neighbours inside the
+        // search radius: they are at most a cell diagonal (< 1.5 cells) farther, and the half cell left over
+        // dwarfs any rounding.
+        let deep_m = radius_m - 2.0 * self.resolution_m;
+        let deep_limit = if deep_m > 0.0 { deep_m * deep_m } else { -1.0 };
+        let width = self.width as i64;
         let mut expansions = 0;
         let mut complete = false;
-        while let Some(Reverse((_, g, cell))) = self.open.pop() {
+        while let Some(Reverse(key)) = self.open.pop() {
+            let (g, cell) = ((key >> 32) as u32, key as u32);
             let state = self.state(cell);
             if state.closed || g > state.g {
                 continue;
@@ -472,28 +582,52 @@ impl VlaEmulator {
                 break;
             }
             let escaping = (cell == start_cell && start_escaping) || self.blocked(cell, world);
+            let (x, y) = self.xy(cell);
+            // Away from the grid's edge and the search radius every neighbour exists and is in range.
+            let interior = x >= 1
+                && y >= 1
+                && x + 1 < self.width
+                && y + 1 < self.height
+                && (self.centre_of(x, y) - start).norm_squared() < deep_limit;
+            // Passability of the 3 × 3 block around `cell` (index `3·(dy+1) + dx+1`), asked at most once
+            // each: 0 not asked yet, 1 passable, 2 not.
+            let mut around = [0u8; 9];
             for (dx, dy, step) in NEIGHBOURS {
-                let Some(next) = self.neighbour(cell, dx, dy) else {
-                    continue;
-                };
-                if (self.centre(next) - start).norm() > self.config.search_radius_m {
-                    continue;
-                }
-                let passable = |emulator: &mut Self, c: u32| {
-                    !emulator.blocked(c, world) || (escaping && !emulator.hard_blocked(c, world))
-                };
-                if !passable(self, next) {
-                    continue;
-                }
-                if dx != 0 && dy != 0 {
-                    let (Some(a), Some(b)) =
-                        (self.neighbour(cell, dx, 0), self.neighbour(cell, 0, dy))
-                    else {
+                let (dx64, dy64) = (i64::from(dx), i64::from(dy));
+                let next = if interior {
+                    (i64::from(cell) + dy64 * width + dx64) as u32
+                } else {
+                    let Some(next) = self.neighbour_of(x, y, dx, dy) else {
                         continue;
                     };
-                    if !passable(self, a) || !passable(self, b) {
+                    let (nx, ny) = ((x as i64 + dx64) as usize, (y as i64 + dy64) as usize);
+                    if outside_radius((self.centre_of(nx, ny) - start).norm_squared()) {
                         continue;
                     }
+                    next
+                };
+                let slot = |dx: i32, dy: i32| (3 * (dy + 1) + dx + 1) as usize;
+                if !self.passable_around(&mut around, slot(dx, dy), next, escaping, world) {
+                    continue;
+                }
+                // A diagonal step needs both straight cells beside it (they exist when `next` does).
+                if dx != 0
+                    && dy != 0
+                    && !(self.passable_around(
+                        &mut around,
+                        slot(dx, 0),
+                        (i64::from(cell) + dx64) as u32,
+                        escaping,
+                        world,
+                    ) && self.passable_around(
+                        &mut around,
+                        slot(0, dy),
+                        (i64::from(cell) + dy64 * width) as u32,
+                        escaping,
+                        world,
+                    ))
+                {
+                    continue;
                 }
                 // Cells the static field cannot reach lead nowhere, except escape cells inside the margin,
                 // which are ranked by straight-line distance to the goal.
@@ -507,8 +641,11 @@ impl VlaEmulator {
                 if !state.closed && candidate < state.g {
                     state.g = candidate;
                     state.parent = cell;
-                    self.open
-                        .push(Reverse((candidate.saturating_add(h_next), candidate, next)));
+                    self.open.push(Reverse(open_key(
+                        candidate.saturating_add(h_next),
+                        candidate,
+                        next,
+                    )));
                 }
             }
         }
@@ -610,33 +747,84 @@ impl VlaEmulator {
     }
 
     /// Occupied at `robot_radius + margin` by the static map or a nearby dynamic obstacle.
+    #[inline]
     fn blocked(&mut self, cell: u32, world: &World) -> bool {
-        if !self.free[cell as usize] {
+        let flags = self.flags[cell as usize];
+        if flags & STATIC_BLOCKED != 0 {
             return true;
         }
-        let centre = self.centre(cell);
-        let inflation_m = self.robot_radius_m + self.config.margin_m;
-        let state = state_of(&mut self.cells, self.generation, cell);
-        if state.dynamic == 0 {
-            let hit = self
-                .nearby
-                .iter()
-                .any(|&i| world.obstacles()[i].is_within(&centre, inflation_m));
-            state.dynamic = if hit { 2 } else { 1 };
+        if flags & DYNAMIC_KNOWN != 0 {
+            return flags & DYNAMIC_BLOCKED != 0;
         }
-        state.dynamic == 2
+        self.dynamic_blocked(cell, world)
+    }
+
+    /// The dynamic part of [`Self::blocked`], computed once per plan and cell.
+    #[inline(never)]
+    fn dynamic_blocked(&mut self, cell: u32, world: &World) -> bool {
+        let (x, y) = self.xy(cell);
+        let centre = self.centre_of(x, y);
+        let inflation_m = self.robot_radius_m + self.config.margin_m;
+        let hit = self.nearby.iter().any(|nearby| {
+            nearby.covers(x, y) && world.obstacles()[nearby.index].is_within(&centre, inflation_m)
+        });
+        self.learn(cell, DYNAMIC_KNOWN | if hit { DYNAMIC_BLOCKED } else { 0 });
+        hit
+    }
+
+    /// Sets per-plan `bits` of `cell`.
+    fn learn(&mut self, cell: u32, bits: u8) {
+        let flags = &mut self.flags[cell as usize];
+        if *flags & (DYNAMIC_KNOWN | HARD_KNOWN) == 0 {
+            self.touched.push(cell);
+        }
+        *flags |= bits;
+    }
+
+    /// [`Self::passable`] through the 3 × 3 memo `around` of one expansion.
+    #[inline]
+    fn passable_around(
+        &mut self,
+        around: &mut [u8; 9],
+        slot: usize,
+        cell: u32,
+        escaping: bool,
+        world: &World,
+    ) -> bool {
+        if around[slot] == 0 {
+            around[slot] = if self.passable(cell, escaping, world) {
+                1
+            } else {
+                2
+            };
+        }
+        around[slot] == 1
+    }
+
+    /// Whether the search may enter `cell`: not [`Self::blocked`], or, while `escaping`, not
+    /// [`Self::hard_blocked`].
+    #[inline]
+    fn passable(&mut self, cell: u32, escaping: bool, world: &World) -> bool {
+        !self.blocked(cell, world) || (escaping && !self.hard_blocked(cell, world))
     }
 
     /// Within the robot radius (plus [`ESCAPE_CLEARANCE_M`]) of a wall or any obstacle: not even an escape may
-    /// pass.
-    fn hard_blocked(&self, cell: u32, world: &World) -> bool {
+    /// pass. Remembered per search, like the dynamic part of [`Self::blocked`].
+    #[inline(never)]
+    fn hard_blocked(&mut self, cell: u32, world: &World) -> bool {
+        let flags = self.flags[cell as usize];
+        if flags & HARD_KNOWN != 0 {
+            return flags & HARD_BLOCKED != 0;
+        }
         let centre = self.centre(cell);
         let reach_m = self.robot_radius_m + ESCAPE_CLEARANCE_M;
-        world.bounds().wall_distance(&centre) <= reach_m
+        let hit = world.bounds().wall_distance(&centre) <= reach_m
             || world
                 .obstacles()
                 .iter()
-                .any(|o| o.is_within(&centre, reach_m))
+                .any(|o| o.is_within(&centre, reach_m));
+        self.learn(cell, HARD_KNOWN | if hit { HARD_BLOCKED } else { 0 });
+        hit
     }
 
     fn state(&mut self, cell: u32) -> &mut CellState {
@@ -648,35 +836,31 @@ impl VlaEmulator {
         ((self.centre(cell) - self.goal).norm() / self.resolution_m * STRAIGHT as f64) as u32
     }
 
-    fn diagonal_allowed(&self, cell: u32, dx: i32, dy: i32, free: impl Fn(u32) -> bool) -> bool {
-        if dx == 0 || dy == 0 {
-            return true;
-        }
-        match (self.neighbour(cell, dx, 0), self.neighbour(cell, 0, dy)) {
-            (Some(a), Some(b)) => free(a) && free(b),
-            _ => false,
-        }
+    /// Column and row of `cell`.
+    fn xy(&self, cell: u32) -> (usize, usize) {
+        (cell as usize % self.width, cell as usize / self.width)
     }
 
-    fn neighbour(&self, cell: u32, dx: i32, dy: i32) -> Option<u32> {
-        let (x, y) = (
-            (cell as usize % self.width) as i64 + dx as i64,
-            (cell as usize / self.width) as i64 + dy as i64,
-        );
-        let height = (self.free.len() / self.width.max(1)) as i64;
-        (x >= 0 && y >= 0 && x < self.width as i64 && y < height)
+    /// The cell `(dx, dy)` from column `x`, row `y`, if it is on the grid.
+    fn neighbour_of(&self, x: usize, y: usize, dx: i32, dy: i32) -> Option<u32> {
+        let (x, y) = (x as i64 + dx as i64, y as i64 + dy as i64);
+        (x >= 0 && y >= 0 && x < self.width as i64 && y < self.height as i64)
             .then(|| (y as usize * self.width + x as usize) as u32)
     }
 
     fn cell_of(&self, p: &Point) -> Option<u32> {
         let (fx, fy) = (p.x / self.resolution_m, p.y / self.resolution_m);
-        let height = self.free.len() / self.width.max(1);
-        (fx >= 0.0 && fy >= 0.0 && fx < self.width as f64 && fy < height as f64)
+        (fx >= 0.0 && fy >= 0.0 && fx < self.width as f64 && fy < self.height as f64)
             .then(|| (fy as usize * self.width + fx as usize) as u32)
     }
 
     fn centre(&self, cell: u32) -> Point {
-        let (x, y) = (cell as usize % self.width, cell as usize / self.width);
+        let (x, y) = self.xy(cell);
+        self.centre_of(x, y)
+    }
+
+    /// The centre of column `x`, row `y`.
+    fn centre_of(&self, x: usize, y: usize) -> Point {
         Point::new(
             (x as f64 + 0.5) * self.resolution_m,
             (y as f64 + 0.5) * self.resolution_m,
@@ -693,7 +877,6 @@ fn state_of(cells: &mut [CellState], generation: u32, cell: u32) -> &mut CellSta
             g: u32::MAX,
             parent: cell,
             closed: false,
-            dynamic: 0,
         };
     }
     state
@@ -835,6 +1018,32 @@ mod tests {
         vla.capture(Stamp(0), &elsewhere, &world);
         let second = vla.capture(Stamp(config.period_ns()), &world.start(), &world);
         assert_eq!(second.packet.waypoints, run(1).1.packet.waypoints);
+    }
+
+    #[test]
+    fn squared_limit_matches_the_square_root_exactly() {
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        for r in [
+            0.0,
+            1e-300,
+            0.1,
+            0.3,
+            1.0,
+            2.5,
+            4.0,
+            4.000000000000001,
+            1e10,
+        ] {
+            let limit = squared_limit(r).unwrap();
+            assert!(limit.sqrt() <= r && limit.next_up().sqrt() > r, "r = {r}");
+            for _ in 0..2000 {
+                let d2 = r * r * rng.random_range(0.999_999..1.000_001);
+                assert_eq!(d2 > limit, d2.sqrt() > r, "r = {r}, d2 = {d2}");
+            }
+        }
+        for r in [-1.0, f64::NAN, f64::INFINITY, 1e200] {
+            assert_eq!(squared_limit(r), None);
+        }
     }
 
     #[test]
