@@ -34,7 +34,7 @@ impl Disc {
     }
 
     /// Exactly `self.distance_to(p) <= radius_m`, bit for bit, but without `hypot` unless `p` lies within a
-    /// relative [`CLEAR_MARGIN`] of the boundary: see [`clearly_within`].
+    /// relative `CLEAR_MARGIN` of the boundary (see `clearly_within`).
     #[inline]
     pub fn is_within(&self, p: &Point, radius_m: f64) -> bool {
         let (dx, dy) = (p.x - self.x, p.y - self.y);
