@@ -307,6 +307,12 @@ impl Scenario {
             other => invalid(InvalidKey::new("actuator", other.to_string())),
         })?;
         file.vla.validate().map_err(invalid)?;
+        if file.world.feasibility_margin_m < file.vla.margin_m {
+            return Err(invalid(InvalidKey::new(
+                "world.feasibility_margin_m",
+                "must be at least vla.margin_m, or worlds are accepted in which the VLA emulator cannot plan",
+            )));
+        }
         file.episode.validate().map_err(invalid)?;
         validate_metrics(&file.metrics).map_err(invalid)?;
         Ok(Self {
@@ -423,6 +429,18 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(err.contains("network"), "{err}");
+    }
+
+    #[test]
+    fn a_world_the_cloud_cannot_plan_in_is_refused() {
+        let text = "name = \"x\"\n[network]\nprofile = \"ideal\"\n[world]\nfeasibility_margin_m = 0.2\n";
+        let err = Scenario::from_toml_str(text, "test", None)
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("world.feasibility_margin_m"), "{err}");
+        let text = "name = \"x\"\n[network]\nprofile = \"ideal\"\n[world]\nfeasibility_margin_m = 0.2\n\
+                    [vla]\nmargin_m = 0.2\n";
+        assert!(Scenario::from_toml_str(text, "test", None).is_ok());
     }
 
     #[test]

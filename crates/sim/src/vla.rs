@@ -959,6 +959,27 @@ mod tests {
         );
     }
 
+    /// Every world the generator accepts is one the cloud can plan in: on the static evaluation map the first
+    /// plan from the start reaches the horizon. (With the former feasibility margin of 0.15 m, 15 of these 200
+    /// seeds had a passage the generator let through and the planner cannot: an empty plan, forever.)
+    #[test]
+    fn the_first_plan_of_every_accepted_static_world_is_complete() {
+        let config = WorldConfig {
+            dynamic_obstacles: 0,
+            ..WorldConfig::paper_eval()
+        };
+        assert!(config.feasibility_margin_m >= VlaConfig::default().margin_m);
+        let stuck: Vec<u64> = (0..200)
+            .filter(|&seed| {
+                let world = World::generate(&config, seed).unwrap();
+                let mut vla =
+                    VlaEmulator::new(&VlaConfig::default(), &world, RADIUS_M, seed).unwrap();
+                vla.capture(Stamp(0), &world.start(), &world).status != PlanStatus::Complete
+            })
+            .collect();
+        assert!(stuck.is_empty(), "no complete first plan for seeds {stuck:?}");
+    }
+
     #[test]
     fn near_the_goal_the_plan_ends_at_the_goal() {
         let world = World::generate(&WorldConfig::paper_eval(), 3).unwrap();

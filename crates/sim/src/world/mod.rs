@@ -87,7 +87,11 @@ pub struct WorldConfig {
     pub feasibility_resolution_m: f64,
     /// Extra inflation beyond `robot_radius_m` on the feasibility grid, metres. At least
     /// `feasibility_resolution_m / √2` guarantees that the robot's disc fits everywhere along the path
-    /// between the free cell centres A* connects.
+    /// between the free cell centres A* connects. A scenario requires at least the VLA emulator's
+    /// `vla.margin_m` (0.3 m): with a smaller one, worlds are accepted whose only passage is narrower than
+    /// the cloud's inflated map, where every plan is empty and every method times out standing still
+    /// (measured at 0.15 m on `paper-eval-ideal` without dynamic obstacles and with a clean actuator,
+    /// 200 episodes, the zero-latency planner tracked by pure pursuit: 15 such time-outs, none at 0.3 m).
     pub feasibility_margin_m: f64,
     /// Layouts tried before giving up.
     pub max_attempts: usize,
@@ -122,7 +126,7 @@ impl Default for WorldConfig {
             min_start_goal_distance_m: 7.0,
             start_heading_spread_rad: PI / 4.0,
             feasibility_resolution_m: 0.2,
-            feasibility_margin_m: 0.15,
+            feasibility_margin_m: 0.3,
             max_attempts: 500,
             dynamic_yield_to_robot: true,
             dynamic_yield_distance_m: 0.4,
