@@ -433,7 +433,8 @@ mod tests {
 
     #[test]
     fn a_world_the_cloud_cannot_plan_in_is_refused() {
-        let text = "name = \"x\"\n[network]\nprofile = \"ideal\"\n[world]\nfeasibility_margin_m = 0.2\n";
+        let text =
+            "name = \"x\"\n[network]\nprofile = \"ideal\"\n[world]\nfeasibility_margin_m = 0.2\n";
         let err = Scenario::from_toml_str(text, "test", None)
             .unwrap_err()
             .to_string();

@@ -977,7 +977,10 @@ mod tests {
                 vla.capture(Stamp(0), &world.start(), &world).status != PlanStatus::Complete
             })
             .collect();
-        assert!(stuck.is_empty(), "no complete first plan for seeds {stuck:?}");
+        assert!(
+            stuck.is_empty(),
+            "no complete first plan for seeds {stuck:?}"
+        );
     }
 
     #[test]
