@@ -76,6 +76,23 @@ pub fn bin_index(heading_rad: f64) -> usize {
     (k.max(0.0) as usize) % LIDAR_BINS
 }
 
+/// How far from a bin edge a beam's nominal angle must be for [`clear_bin`] to decide its bin, radians.
+///
+/// A return's `atan2` heading differs from its beam's nominal angle only by rounding: the direction
+/// recurrence of [`LaserScan::beams_in_base`] (< 1e-12 rad), the product with the range and `atan2` itself
+/// (a few ulps), all far below this margin.
+const EDGE_MARGIN_RAD: f64 = 1e-9;
+
+/// The bin of every heading within [`EDGE_MARGIN_RAD`] of `angle_rad` (wrapped like [`bin_index`]), or `None`
+/// when a bin edge is that close or the angle is too large for the margin to cover its rounding.
+fn clear_bin(angle_rad: f64) -> Option<usize> {
+    let q = (angle_rad + PI) / BIN_WIDTH_RAD;
+    let k = q.floor();
+    let margin = EDGE_MARGIN_RAD / BIN_WIDTH_RAD;
+    (angle_rad.abs() <= 4.0 * TAU && q - k > margin && k + 1.0 - q > margin)
+        .then(|| (k as i64).rem_euclid(LIDAR_BINS as i64) as usize)
+}
+
 /// Min-pools a scan into 144 bins by heading in the base frame (DESIGN §4.3).
 ///
 /// Each return is placed at its base-frame point; its bin value is the point's distance from the base
@@ -92,17 +109,26 @@ pub fn lidar_bins(
     // f64::INFINITY = "some beam saw nothing", NaN = "no valid beam yet".
     let mut nearest = [f64::NAN; LIDAR_BINS];
     let origin = scan.mount.translation.vector;
-    for (direction, reading) in scan.beams_in_base() {
-        let (distance, heading) = match reading {
+    // With the laser at the base origin every return lies on its beam, so the beam's nominal angle gives
+    // the bin wherever it is clear of a bin edge ([`clear_bin`]) and `atan2` is only needed near one.
+    let centred = origin.x == 0.0 && origin.y == 0.0;
+    let start_rad = scan.mount.rotation.angle() + f64::from(scan.angle_min_rad);
+    let step_rad = f64::from(scan.angle_increment_rad);
+    for (i, (direction, reading)) in scan.beams_in_base().enumerate() {
+        let (distance, point, on_beam) = match reading {
             Reading::Invalid => continue,
-            Reading::Nothing => (f64::INFINITY, direction.y.atan2(direction.x)),
+            Reading::Nothing => (f64::INFINITY, direction, centred),
             Reading::Hit(range) => {
                 let point = origin + direction * range;
-                (point.norm(), point.y.atan2(point.x))
+                (point.norm(), point, centred && range > 0.0)
             }
         };
-        // atan2 is already in [-π, π].
-        let bin = &mut nearest[bin_index(heading)];
+        let index = on_beam
+            .then(|| clear_bin(start_rad + step_rad * i as f64))
+            .flatten()
+            // atan2 is already in [-π, π].
+            .unwrap_or_else(|| bin_index(point.y.atan2(point.x)));
+        let bin = &mut nearest[index];
         if bin.is_nan() || distance < *bin {
             *bin = distance;
         }
@@ -203,6 +229,101 @@ mod tests {
                 hit[0]
             );
         }
+    }
+
+    /// `lidar_bins` as it was before the `clear_bin` shortcut: `atan2` for every beam.
+    fn atan2_bins(scan: &LaserScan<'_>, config: &ObservationConfig) -> LidarBins {
+        let mut nearest = [f64::NAN; LIDAR_BINS];
+        let origin = scan.mount.translation.vector;
+        for (direction, reading) in scan.beams_in_base() {
+            let (distance, heading) = match reading {
+                Reading::Invalid => continue,
+                Reading::Nothing => (f64::INFINITY, direction.y.atan2(direction.x)),
+                Reading::Hit(range) => {
+                    let point = origin + direction * range;
+                    (point.norm(), point.y.atan2(point.x))
+                }
+            };
+            let bin = &mut nearest[bin_index(heading)];
+            if bin.is_nan() || distance < *bin {
+                *bin = distance;
+            }
+        }
+        nearest.map(|d| {
+            if d.is_nan() {
+                config.lidar_max_range_m as f32
+            } else {
+                (d - config.inflation_m).clamp(0.0, config.lidar_max_range_m) as f32
+            }
+        })
+    }
+
+    #[test]
+    fn bins_match_atan2_binning_bit_for_bit() {
+        // splitmix64 as a dependency-free generator of scan geometries and readings.
+        let mut state = 7u64;
+        let mut next = move || {
+            state = state.wrapping_add(0x9E37_79B9_7F4A_7C15);
+            let mut z = state;
+            z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+            z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+            ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let config = ObservationConfig::default();
+        let mut checked = 0;
+        for case in 0..400 {
+            let beams = [144, 360, 1081, 7][case % 4];
+            let ranges: Vec<f32> = (0..beams)
+                .map(|_| match (next() * 12.0) as u32 {
+                    0 => f32::NAN,
+                    1 => f32::INFINITY,
+                    2 => f32::NEG_INFINITY,
+                    3 => 0.0,
+                    _ => (next() * 12.0) as f32,
+                })
+                .collect();
+            let increment = if case % 3 == 0 {
+                BIN_WIDTH_RAD as f32
+            } else {
+                (next() * 0.05) as f32 + 1e-4
+            };
+            let angle_min = if case % 5 == 0 {
+                (-PI + BIN_WIDTH_RAD / 2.0) as f32
+            } else {
+                ((next() - 0.5) * 4.0 * PI) as f32
+            };
+            let (x, y) = if case % 2 == 0 {
+                (0.0, 0.0)
+            } else {
+                (next() - 0.5, next() - 0.5)
+            };
+            let yaw = if case % 7 == 0 {
+                0.0
+            } else {
+                (next() - 0.5) * TAU
+            };
+            let scan = LaserScan {
+                angle_min_rad: angle_min,
+                angle_max_rad: angle_min + increment * (beams - 1) as f32,
+                angle_increment_rad: increment,
+                range_min_m: if case % 6 == 0 { 0.0 } else { 0.1 },
+                range_max_m: 10.0,
+                ranges: &ranges,
+                mount: pose(x, y, yaw),
+            };
+            if scan.validate().is_err() {
+                continue;
+            }
+            let fast = bins_of(&scan, &config);
+            let reference = atan2_bins(&scan, &config);
+            assert_eq!(
+                fast.map(f32::to_bits),
+                reference.map(f32::to_bits),
+                "case {case}"
+            );
+            checked += 1;
+        }
+        assert!(checked > 300, "only {checked} valid scans");
     }
 
     #[test]

@@ -168,11 +168,11 @@ impl PlacedPart {
                     cy += a.y;
                 }
                 let (cx, cy) = (cx / n as f64, cy / n as f64);
-                let r = vertices
-                    .iter()
-                    .map(|v| (v.x - cx).hypot(v.y - cy))
-                    .fold(0.0, f64::max);
-                *bound = Disc { x: cx, y: cy, r };
+                *bound = Disc {
+                    x: cx,
+                    y: cy,
+                    r: farthest_m(vertices, cx, cy),
+                };
             }
             _ => unreachable!("a placed part is always updated from the part it was made from"),
         }
@@ -290,6 +290,29 @@ impl PlacedPart {
     }
 }
 
+/// `max_i hypot(v_i − c)` (NaN distances ignored, like `f64::max`), with `hypot` only for the vertices whose
+/// squared distance is within [`CLEAR_MARGIN`] of the largest: the rest are clearly nearer, whatever the
+/// rounding (the argument of [`clearly_within`]).
+fn farthest_m(vertices: &[Point], cx: f64, cy: f64) -> f64 {
+    let d2 = |v: &Point| (v.x - cx) * (v.x - cx) + (v.y - cy) * (v.y - cy);
+    let far2 = vertices.iter().map(d2).fold(0.0, f64::max);
+    // Where squares could under- or overflow, every vertex pays for its `hypot`.
+    let cut = if (1e-200..=1e200).contains(&far2) {
+        far2 * (1.0 - CLEAR_MARGIN)
+    } else {
+        f64::NEG_INFINITY
+    };
+    vertices
+        .iter()
+        // A NaN square (a non-finite coordinate) still gets its `hypot`, which may be infinite.
+        .filter(|v| {
+            let d = d2(v);
+            d >= cut || d.is_nan()
+        })
+        .map(|v| (v.x - cx).hypot(v.y - cy))
+        .fold(0.0, f64::max)
+}
+
 /// The closest point of the segment `[a, b]` to `p`, relative to `p`: the vector whose length is
 /// [`segment_distance`].
 #[inline]
@@ -370,6 +393,55 @@ mod tests {
                 .ray_entry(0.0, 0.0, diagonal, diagonal, 10.0)
                 .is_none()
         );
+    }
+
+    #[test]
+    fn farthest_vertex_matches_the_hypot_maximum_bit_for_bit() {
+        use rand::RngExt;
+        let reference = |vertices: &[Point], cx: f64, cy: f64| {
+            vertices
+                .iter()
+                .map(|v| (v.x - cx).hypot(v.y - cy))
+                .fold(0.0, f64::max)
+        };
+        let mut rng = crate::rng::stream(5, crate::rng::Stream::Method);
+        for case in 0..20_000 {
+            let scale = [1.0, 1e-180, 1e180, 1e-160][case % 4];
+            let n = 3 + case % 6;
+            let mut vertices: Vec<Point> = (0..n)
+                .map(|_| {
+                    Point::new(
+                        rng.random_range(-1.0..1.0) * scale,
+                        rng.random_range(-1.0..1.0) * scale,
+                    )
+                })
+                .collect();
+            // Near-ties: a vertex mirrored or nudged by an ulp.
+            let v = vertices[0];
+            vertices[1] = Point::new(-v.x, v.y.next_up());
+            let cx = if case % 8 < 4 {
+                0.0
+            } else {
+                rng.random_range(-0.1..0.1) * scale
+            };
+            let cy = 0.0;
+            assert_eq!(
+                farthest_m(&vertices, cx, cy).to_bits(),
+                reference(&vertices, cx, cy).to_bits(),
+                "case {case}"
+            );
+        }
+        for special in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
+            let vertices = [
+                Point::new(1.0, 0.0),
+                Point::new(special, 2.0),
+                Point::new(0.0, special),
+            ];
+            assert_eq!(
+                farthest_m(&vertices, 0.0, 0.0).to_bits(),
+                reference(&vertices, 0.0, 0.0).to_bits()
+            );
+        }
     }
 
     #[test]
