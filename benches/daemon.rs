@@ -13,7 +13,6 @@
 
 mod on_cpu;
 
-use asyncshield::core::math::quaternion_from_yaw;
 use asyncshield::core::stamp::Stamp;
 use asyncshield::daemon::config::Config;
 use asyncshield::daemon::msg::{self, Message};
@@ -34,29 +33,12 @@ const FIXTURE: &str = concat!(
 );
 
 fn header(stamp_ns: i64, frame: &str) -> msg::Header {
-    let (sec, nanosec) = Stamp(EPOCH_NS + stamp_ns).to_ros().unwrap();
-    msg::Header {
-        stamp: msg::Time { sec, nanosec },
-        frame_id: frame.into(),
-    }
+    msg::Header::at(Stamp(EPOCH_NS + stamp_ns), frame).unwrap()
 }
 
 /// Odometry at `x` metres along a gentle arc (yaw 0.01 rad per metre).
 fn odom(stamp_ns: i64, x: f64) -> Vec<u8> {
-    let mut o = msg::Odometry {
-        header: header(stamp_ns, "odom"),
-        child_frame_id: "base_link".into(),
-        ..Default::default()
-    };
-    o.pose.pose.position.x = x;
-    let [qx, qy, qz, qw] = quaternion_from_yaw(0.01 * x);
-    o.pose.pose.orientation = msg::Quaternion {
-        x: qx,
-        y: qy,
-        z: qz,
-        w: qw,
-    };
-    o.to_cdr()
+    msg::Odometry::planar(header(stamp_ns, "odom"), "base_link", x, 0.0, 0.01 * x).to_cdr()
 }
 
 /// A full-turn 144-beam scan of a room with some structure, with intensities.
@@ -80,24 +62,8 @@ fn scan(stamp_ns: i64) -> Vec<u8> {
 
 /// A 12-pose packet curving left, anchored at `anchor_ns`.
 fn path(anchor_ns: i64) -> Vec<u8> {
-    let h = header(anchor_ns, "base_link");
-    let poses = (1..=12)
-        .map(|i| msg::PoseStamped {
-            header: h.clone(),
-            pose: msg::Pose {
-                position: msg::Point {
-                    x: 0.25 * f64::from(i),
-                    y: 0.02 * f64::from(i * i),
-                    z: 0.0,
-                },
-                orientation: msg::Quaternion {
-                    w: 1.0,
-                    ..Default::default()
-                },
-            },
-        })
-        .collect();
-    msg::Path { header: h, poses }.to_cdr()
+    let points = (1..=12).map(|i| (0.25 * f64::from(i), 0.02 * f64::from(i * i)));
+    msg::Path::planar(header(anchor_ns, "base_link"), points).to_cdr()
 }
 
 /// A pipeline in `tracking`: 2 s of 50 Hz odometry, one scan, one packet anchored 0.6 s back.

@@ -76,30 +76,12 @@ fn plan_in_anchor_frame(
 }
 
 fn path_msg(stamp: msg::Time, points: &[Point]) -> msg::Path {
-    // `stamp` = t_a, echoed unchanged; the frame is the base frame at t_a.
+    // `stamp` = t_a, echoed unchanged; the frame is the base frame at t_a. The daemon uses positions only.
     let header = msg::Header {
         stamp,
         frame_id: "base_link".into(),
     };
-    let poses = points
-        .iter()
-        .map(|p| msg::PoseStamped {
-            header: header.clone(),
-            pose: msg::Pose {
-                position: msg::Point {
-                    x: p.x,
-                    y: p.y,
-                    z: 0.0,
-                },
-                // The daemon uses positions only.
-                orientation: msg::Quaternion {
-                    w: 1.0,
-                    ..Default::default()
-                },
-            },
-        })
-        .collect();
-    msg::Path { header, poses }
+    msg::Path::planar(header, points.iter().map(|p| (p.x, p.y)))
 }
 
 type Observation = (msg::Time, (f64, f64, f64));

@@ -1,7 +1,7 @@
 //! Simulator state ↔ ROS 2 messages, written the way a robot driver and a cloud client write them.
 
 use asyncshield_core::controller::{Chassis, Command};
-use asyncshield_core::math::{quaternion_from_yaw, yaw};
+use asyncshield_core::math::yaw;
 use asyncshield_core::scan::LaserScan;
 use asyncshield_core::stamp::{Stamp, StampError};
 use asyncshield_daemon::msg;
@@ -15,36 +15,19 @@ pub const BASE_FRAME: &str = "base_link";
 /// The laser's frame.
 pub const LASER_FRAME: &str = "laser";
 
-fn header(stamp: Stamp, frame: &str) -> Result<msg::Header, StampError> {
-    let (sec, nanosec) = stamp.to_ros()?;
-    Ok(msg::Header {
-        stamp: msg::Time { sec, nanosec },
-        frame_id: frame.to_owned(),
-    })
-}
-
-fn quaternion(yaw_rad: f64) -> msg::Quaternion {
-    let [x, y, z, w] = quaternion_from_yaw(yaw_rad);
-    msg::Quaternion { x, y, z, w }
-}
-
 /// `nav_msgs/Odometry` of the simulated robot's report, stamped `stamp` on the robot clock.
 ///
 /// # Errors
 /// When `stamp` does not fit a ROS time.
 pub fn odometry(odom: &Odometry, stamp: Stamp) -> Result<msg::Odometry, StampError> {
-    let mut m = msg::Odometry {
-        header: header(stamp, ODOM_FRAME)?,
-        child_frame_id: BASE_FRAME.to_owned(),
-        ..Default::default()
-    };
     let t = odom.pose.translation.vector;
-    m.pose.pose.position = msg::Point {
-        x: t.x,
-        y: t.y,
-        z: 0.0,
-    };
-    m.pose.pose.orientation = quaternion(yaw(&odom.pose));
+    let mut m = msg::Odometry::planar(
+        msg::Header::at(stamp, ODOM_FRAME)?,
+        BASE_FRAME,
+        t.x,
+        t.y,
+        yaw(&odom.pose),
+    );
     m.twist.twist.linear = msg::Vector3 {
         x: odom.twist.vx_mps,
         y: odom.twist.vy_mps,
@@ -64,7 +47,7 @@ pub fn laser_scan(
     scan_time_s: f32,
 ) -> Result<msg::LaserScan, StampError> {
     Ok(msg::LaserScan {
-        header: header(stamp, LASER_FRAME)?,
+        header: msg::Header::at(stamp, LASER_FRAME)?,
         angle_min: scan.angle_min_rad,
         angle_max: scan.angle_max_rad,
         angle_increment: scan.angle_increment_rad,
@@ -84,23 +67,10 @@ pub fn laser_scan(
 /// # Errors
 /// When `anchor` does not fit a ROS time.
 pub fn path(packet: &WaypointPacket, anchor: Stamp) -> Result<msg::Path, StampError> {
-    let h = header(anchor, BASE_FRAME)?;
-    let poses = packet
-        .waypoints
-        .iter()
-        .map(|p| msg::PoseStamped {
-            header: h.clone(),
-            pose: msg::Pose {
-                position: msg::Point {
-                    x: p.x,
-                    y: p.y,
-                    z: 0.0,
-                },
-                orientation: quaternion(0.0),
-            },
-        })
-        .collect();
-    Ok(msg::Path { header: h, poses })
+    Ok(msg::Path::planar(
+        msg::Header::at(anchor, BASE_FRAME)?,
+        packet.waypoints.iter().map(|p| (p.x, p.y)),
+    ))
 }
 
 /// The chassis command a `geometry_msgs/Twist` asks of `chassis` (what a base driver does with `cmd_vel`).

@@ -15,21 +15,11 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 fn header(stamp_ns: i64, frame: &str) -> msg::Header {
-    let (sec, nanosec) = Stamp(stamp_ns).to_ros().unwrap_or((0, 0));
-    msg::Header {
-        stamp: msg::Time { sec, nanosec },
-        frame_id: frame.into(),
-    }
+    msg::Header::at(Stamp(stamp_ns), frame).expect("the wall clock fits a ROS time")
 }
 
 fn odom(stamp_ns: i64) -> Vec<u8> {
-    let mut o = msg::Odometry {
-        header: header(stamp_ns, "odom"),
-        child_frame_id: "base_link".into(),
-        ..Default::default()
-    };
-    o.pose.pose.orientation.w = 1.0;
-    o.to_cdr()
+    msg::Odometry::planar(header(stamp_ns, "odom"), "base_link", 0.0, 0.0, 0.0).to_cdr()
 }
 
 fn scan(stamp_ns: i64) -> Vec<u8> {
@@ -50,24 +40,8 @@ fn scan(stamp_ns: i64) -> Vec<u8> {
 }
 
 fn path(anchor_ns: i64) -> Vec<u8> {
-    let h = header(anchor_ns, "base_link");
-    let poses = (1..=12)
-        .map(|i| msg::PoseStamped {
-            header: h.clone(),
-            pose: msg::Pose {
-                position: msg::Point {
-                    x: 0.25 * f64::from(i),
-                    y: 0.02 * f64::from(i * i),
-                    z: 0.0,
-                },
-                orientation: msg::Quaternion {
-                    w: 1.0,
-                    ..Default::default()
-                },
-            },
-        })
-        .collect();
-    msg::Path { header: h, poses }.to_cdr()
+    let points = (1..=12).map(|i| (0.25 * f64::from(i), 0.02 * f64::from(i * i)));
+    msg::Path::planar(header(anchor_ns, "base_link"), points).to_cdr()
 }
 
 /// `(utime + stime)` clock ticks and peak/current RSS in kB of a process, from /proc.

@@ -560,8 +560,7 @@ fn packet_reason(e: &PacketRejected) -> &'static str {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::msg::{Header, Odometry, PoseStamped, Time};
-    use asyncshield_core::math::quaternion_from_yaw;
+    use crate::msg::{Header, Odometry};
 
     pub(crate) const FIXTURE: &str = concat!(
         env!("CARGO_MANIFEST_DIR"),
@@ -570,28 +569,11 @@ mod tests {
     const MS: i64 = 1_000_000;
 
     fn header(stamp_ns: i64, frame: &str) -> Header {
-        let (sec, nanosec) = Stamp(stamp_ns).to_ros().unwrap();
-        Header {
-            stamp: Time { sec, nanosec },
-            frame_id: frame.into(),
-        }
+        Header::at(Stamp(stamp_ns), frame).unwrap()
     }
 
     fn odom(stamp_ns: i64, x: f64, y: f64, yaw: f64) -> Vec<u8> {
-        let mut o = Odometry {
-            header: header(stamp_ns, "odom"),
-            child_frame_id: "base_link".into(),
-            ..Default::default()
-        };
-        o.pose.pose.position = msg::Point { x, y, z: 0.0 };
-        let [qx, qy, qz, qw] = quaternion_from_yaw(yaw);
-        o.pose.pose.orientation = msg::Quaternion {
-            x: qx,
-            y: qy,
-            z: qz,
-            w: qw,
-        };
-        o.to_cdr()
+        Odometry::planar(header(stamp_ns, "odom"), "base_link", x, y, yaw).to_cdr()
     }
 
     fn scan(stamp_ns: i64, range_m: f32) -> Vec<u8> {
@@ -611,21 +593,7 @@ mod tests {
     }
 
     fn path(anchor_ns: i64, points: &[(f64, f64)]) -> Vec<u8> {
-        let h = header(anchor_ns, "base_link");
-        let poses = points
-            .iter()
-            .map(|&(x, y)| PoseStamped {
-                header: h.clone(),
-                pose: msg::Pose {
-                    position: msg::Point { x, y, z: 0.0 },
-                    orientation: msg::Quaternion {
-                        w: 1.0,
-                        ..Default::default()
-                    },
-                },
-            })
-            .collect();
-        msg::Path { header: h, poses }.to_cdr()
+        msg::Path::planar(header(anchor_ns, "base_link"), points.iter().copied()).to_cdr()
     }
 
     fn straight_path(anchor_ns: i64) -> Vec<u8> {

@@ -2,7 +2,6 @@
 //! on free ports), plus the spawned binary, the flight recorder and the secured deployment config.
 //! Every wait is bounded; a test that cannot connect fails instead of hanging.
 
-use asyncshield_core::math::quaternion_from_yaw;
 use asyncshield_core::stamp::Stamp;
 use asyncshield_daemon::config::Config;
 use asyncshield_daemon::msg::{self, Message};
@@ -49,28 +48,11 @@ async fn peer_with(mut zc: zenoh::Config, port: u16) -> zenoh::Session {
 }
 
 fn header(stamp_ns: i64, frame: &str) -> msg::Header {
-    let (sec, nanosec) = Stamp(stamp_ns).to_ros().unwrap();
-    msg::Header {
-        stamp: msg::Time { sec, nanosec },
-        frame_id: frame.into(),
-    }
+    msg::Header::at(Stamp(stamp_ns), frame).unwrap()
 }
 
 fn odom(stamp_ns: i64, x: f64) -> Vec<u8> {
-    let mut o = msg::Odometry {
-        header: header(stamp_ns, "odom"),
-        child_frame_id: "base_link".into(),
-        ..Default::default()
-    };
-    o.pose.pose.position.x = x;
-    let [qx, qy, qz, qw] = quaternion_from_yaw(0.0);
-    o.pose.pose.orientation = msg::Quaternion {
-        x: qx,
-        y: qy,
-        z: qz,
-        w: qw,
-    };
-    o.to_cdr()
+    msg::Odometry::planar(header(stamp_ns, "odom"), "base_link", x, 0.0, 0.0).to_cdr()
 }
 
 fn scan(stamp_ns: i64) -> Vec<u8> {
@@ -91,24 +73,8 @@ fn scan(stamp_ns: i64) -> Vec<u8> {
 }
 
 fn path(anchor_ns: i64) -> Vec<u8> {
-    let h = header(anchor_ns, "base_link");
-    let poses = (1..=12)
-        .map(|i| msg::PoseStamped {
-            header: h.clone(),
-            pose: msg::Pose {
-                position: msg::Point {
-                    x: 0.25 * f64::from(i),
-                    y: 0.0,
-                    z: 0.0,
-                },
-                orientation: msg::Quaternion {
-                    w: 1.0,
-                    ..Default::default()
-                },
-            },
-        })
-        .collect();
-    msg::Path { header: h, poses }.to_cdr()
+    let points = (1..=12).map(|i| (0.25 * f64::from(i), 0.0));
+    msg::Path::planar(header(anchor_ns, "base_link"), points).to_cdr()
 }
 
 /// Payloads with their arrival instants.

@@ -6,6 +6,8 @@
 
 pub mod cdr;
 
+use asyncshield_core::math::quaternion_from_yaw;
+use asyncshield_core::stamp::{Stamp, StampError};
 use serde::{Deserialize, Serialize};
 
 pub use cdr::{Cdr, CdrError, CdrReader, CdrWriter};
@@ -293,6 +295,68 @@ ros_message! {
         ranges: Vec<f32> = "float32[]",
         /// Intensities (device units), empty or one per range.
         intensities: Vec<f32> = "float32[]",
+    }
+}
+
+// Planar constructors: how a robot driver or a cloud client writes these messages (robot on the ground,
+// yaw only). The daemon's peers, tests and benches build their messages with these.
+
+impl Header {
+    /// A header stamped `stamp` (robot clock) in `frame_id`.
+    ///
+    /// # Errors
+    /// When `stamp` does not fit a ROS time.
+    pub fn at(stamp: Stamp, frame_id: &str) -> Result<Self, StampError> {
+        let (sec, nanosec) = stamp.to_ros()?;
+        Ok(Self {
+            stamp: Time { sec, nanosec },
+            frame_id: frame_id.to_owned(),
+        })
+    }
+}
+
+impl Quaternion {
+    /// The rotation by `yaw_rad` about z.
+    pub fn from_yaw(yaw_rad: f64) -> Self {
+        let [x, y, z, w] = quaternion_from_yaw(yaw_rad);
+        Self { x, y, z, w }
+    }
+}
+
+impl Pose {
+    /// At `(x, y, 0)`, turned by `yaw_rad` about z.
+    pub fn planar(x: f64, y: f64, yaw_rad: f64) -> Self {
+        Self {
+            position: Point { x, y, z: 0.0 },
+            orientation: Quaternion::from_yaw(yaw_rad),
+        }
+    }
+}
+
+impl Path {
+    /// Waypoints `(x, y)` in `header`'s frame, each pose stamped with `header` and not turned.
+    pub fn planar(header: Header, points: impl IntoIterator<Item = (f64, f64)>) -> Self {
+        let poses = points
+            .into_iter()
+            .map(|(x, y)| PoseStamped {
+                header: header.clone(),
+                pose: Pose::planar(x, y, 0.0),
+            })
+            .collect();
+        Self { header, poses }
+    }
+}
+
+impl Odometry {
+    /// `child_frame_id` at `(x, y)` with heading `yaw_rad` in `header`'s frame, at rest, covariances zero.
+    pub fn planar(header: Header, child_frame_id: &str, x: f64, y: f64, yaw_rad: f64) -> Self {
+        let mut odometry = Self {
+            header,
+            child_frame_id: child_frame_id.to_owned(),
+            ..Default::default()
+        };
+        odometry.pose.pose = Pose::planar(x, y, yaw_rad);
+        odometry
     }
 }
 
