@@ -77,6 +77,29 @@ fn path(anchor_ns: i64) -> Vec<u8> {
     msg::Path::planar(header(anchor_ns, "base_link"), points).to_cdr()
 }
 
+/// Sends `SIG<signal>` to the spawned daemon and waits (at most 10 s) for it to exit.
+async fn signal_and_wait(
+    child: &mut std::process::Child,
+    signal: &str,
+) -> std::process::ExitStatus {
+    let killed = std::process::Command::new("kill")
+        .args([format!("-{signal}"), child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(killed.success());
+    let deadline = Instant::now() + Duration::from_secs(10);
+    loop {
+        if let Some(exit) = child.try_wait().unwrap() {
+            return exit;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "daemon did not exit after SIG{signal}"
+        );
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+}
+
 /// Payloads with their arrival instants.
 type Received = Vec<(Instant, Vec<u8>)>;
 
@@ -505,22 +528,7 @@ mod process {
             })
             .await;
         let term = Instant::now();
-        let killed = Command::new("kill")
-            .args(["-TERM", &child.id().to_string()])
-            .status()
-            .unwrap();
-        assert!(killed.success());
-        let deadline = Instant::now() + Duration::from_secs(10);
-        let exit = loop {
-            if let Some(exit) = child.try_wait().unwrap() {
-                break exit;
-            }
-            assert!(
-                Instant::now() < deadline,
-                "daemon did not exit after SIGTERM"
-            );
-            tokio::time::sleep(Duration::from_millis(10)).await;
-        };
+        let exit = signal_and_wait(&mut child, "TERM").await;
         let exited = Instant::now();
         assert_eq!(exit.code(), Some(0), "clean exit on SIGTERM");
         let (last_at, last) = cmd_vel.all().last().cloned().unwrap();
@@ -1006,22 +1014,7 @@ mod recorder {
             .unwrap();
         let (session, _cmd_vel, status, _subs) = connected(port).await;
         drive(&session, &status, 1.5).await;
-        let killed = Command::new("kill")
-            .args(["-INT", &child.id().to_string()])
-            .status()
-            .unwrap();
-        assert!(killed.success());
-        let deadline = Instant::now() + Duration::from_secs(10);
-        let exit = loop {
-            if let Some(exit) = child.try_wait().unwrap() {
-                break exit;
-            }
-            assert!(
-                Instant::now() < deadline,
-                "daemon did not exit after SIGINT"
-            );
-            tokio::time::sleep(Duration::from_millis(10)).await;
-        };
+        let exit = signal_and_wait(&mut child, "INT").await;
         assert_eq!(exit.code(), Some(0), "clean exit on SIGINT");
         session.close().await.unwrap();
 
