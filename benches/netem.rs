@@ -5,13 +5,14 @@
 //! Two measurements of the same loop: wall-clock time (criterion's default), and the benchmark thread's CPU
 //! time (`CLOCK_THREAD_CPUTIME_ID`), which is the per-core cost even when other processes share the cores.
 
+mod on_cpu;
+
 use std::hint::black_box;
-use std::time::Duration;
 
 use asyncshield::netem::{Link, Profile};
-use criterion::measurement::{Measurement, ValueFormatter, WallTime};
+use criterion::measurement::Measurement;
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
-use rustix::time::{ClockId, clock_gettime};
+use on_cpu::OnCpuTime;
 
 /// Messages are sent every millisecond of virtual time: with `mixed` (mean delay 0.28 s, spikes to 1.5 s)
 /// about 240 are in flight at any moment.
@@ -50,47 +51,14 @@ fn wall_clock(c: &mut Criterion) {
     link_throughput(c, "netem_link_wall");
 }
 
-fn thread_cpu(c: &mut Criterion<ThreadCpuTime>) {
+fn thread_cpu(c: &mut Criterion<OnCpuTime>) {
     link_throughput(c, "netem_link_cpu");
-}
-
-/// Criterion measurement of the calling thread's CPU time, formatted like wall time.
-struct ThreadCpuTime;
-
-impl Measurement for ThreadCpuTime {
-    type Intermediate = Duration;
-    type Value = Duration;
-
-    fn start(&self) -> Duration {
-        thread_cpu_now()
-    }
-    fn end(&self, start: Duration) -> Duration {
-        thread_cpu_now().saturating_sub(start)
-    }
-    fn add(&self, a: &Duration, b: &Duration) -> Duration {
-        *a + *b
-    }
-    fn zero(&self) -> Duration {
-        Duration::ZERO
-    }
-    fn to_f64(&self, value: &Duration) -> f64 {
-        value.as_nanos() as f64
-    }
-    fn formatter(&self) -> &dyn ValueFormatter {
-        const WALL: &WallTime = &WallTime;
-        WALL.formatter()
-    }
-}
-
-fn thread_cpu_now() -> Duration {
-    let t = clock_gettime(ClockId::ThreadCPUTime);
-    Duration::new(t.tv_sec as u64, t.tv_nsec as u32)
 }
 
 criterion_group!(wall, wall_clock);
 criterion_group! {
     name = cpu;
-    config = Criterion::default().with_measurement(ThreadCpuTime);
+    config = Criterion::default().with_measurement(OnCpuTime);
     targets = thread_cpu
 }
 criterion_main!(wall, cpu);
