@@ -12,7 +12,7 @@ use asyncshield::daemon::config::Mode;
 use asyncshield::live::{self, LiveEpisode, LiveSettings, RobotSettings};
 use asyncshield::netem::Link;
 use asyncshield::sim::baselines::{MethodId, Models};
-use asyncshield::sim::episode::network_seed;
+use asyncshield::sim::episode::{Episode, network_seed};
 use asyncshield::sim::scenario::Scenario;
 use asyncshield::sim::trace::run_episode;
 
@@ -134,9 +134,16 @@ async fn asyncshield_reaches_the_goal_where_naive_collides_under_mixed_degradati
 async fn a_blackout_longer_than_the_intent_timeout_stops_the_robot_then_it_drives_on() {
     let scenario = live_robot(offline("live-open-blackout.toml"));
     // The first seed whose link has an outage starting 3–6 s into the relay's clock (the robot is under way
-    // by then and far from the goal); the relay draws exactly this schedule.
+    // by then and far from the goal; the relay draws exactly this schedule) and whose goal is at least 1 m
+    // from the walls: next to a wall the adapter keeps its clearance and creeps the last decimetres, which
+    // took seed 21 (goal 0.59 m from a wall) past the time limit in about one run in five.
     let (seed, (out_start_ns, out_end_ns)) = (0..1000)
         .find_map(|seed| {
+            let episode = Episode::new(&scenario, seed).ok()?;
+            let world = episode.world();
+            if world.bounds().wall_distance(&world.goal()) < 1.0 {
+                return None;
+            }
             let link: Link<()> = Link::new(&scenario.network, network_seed(seed));
             let outages = link.blackouts()?.outages_between(0, 12_000_000_000);
             let first = *outages.first()?;
