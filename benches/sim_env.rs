@@ -7,12 +7,18 @@
 //! episodes end the way a competent policy's do — at the goal, in a collision or at the time limit — and the
 //! reset rate is realistic. steps/s = 16 / (time per iteration).
 //!
-//! Run: `cargo bench --bench sim_env`.
+//! Run: `cargo bench --bench sim_env`. Like `benches/core.rs` it runs twice: with criterion's wall clock
+//! and as `on_cpu/…` with the benchmark thread's CPU time, which a busy neighbour on this shared machine
+//! does not inflate (steps/s *per core* is what the CPU-time figure gives).
+
+mod on_cpu;
 
 use asyncshield::sim::env::{OBSERVATION_LEN, VecEnv};
 use asyncshield::sim::method::PURE_PURSUIT_LOOKAHEAD_INDEX;
 use asyncshield::sim::scenario::Scenario;
+use criterion::measurement::Measurement;
 use criterion::{Criterion, Throughput, criterion_group, criterion_main};
+use on_cpu::OnCpuTime;
 use std::hint::black_box;
 
 const WORLDS: usize = 16;
@@ -20,7 +26,7 @@ const WORLDS: usize = 16;
 /// Index of the pure-pursuit look-ahead point's x in the observation (points come first, `x, y` interleaved).
 const PURSUIT_X: usize = 2 * PURE_PURSUIT_LOOKAHEAD_INDEX;
 
-fn vec_env_step(c: &mut Criterion) {
+fn vec_env_step<M: Measurement>(c: &mut Criterion<M>, prefix: &str) {
     let scenario = Scenario::preset("paper-train").expect("the paper-train preset loads");
     let mut env = VecEnv::new(scenario, WORLDS).expect("16 paper-train worlds");
     let mut obs = vec![0.0f32; WORLDS * OBSERVATION_LEN];
@@ -34,7 +40,7 @@ fn vec_env_step(c: &mut Criterion) {
     let mut actions = vec![0.0f32; 2 * WORLDS];
     env.reset(0, &mut obs);
 
-    let mut group = c.benchmark_group("vec_env");
+    let mut group = c.benchmark_group(format!("{prefix}vec_env"));
     group.throughput(Throughput::Elements(WORLDS as u64));
     group.bench_function("step_16_worlds_with_autoreset/paper_train", |b| {
         b.iter(|| {
@@ -60,5 +66,18 @@ fn vec_env_step(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, vec_env_step);
-criterion_main!(benches);
+fn wall_clock(c: &mut Criterion) {
+    vec_env_step(c, "");
+}
+
+fn on_cpu(c: &mut Criterion<OnCpuTime>) {
+    vec_env_step(c, "on_cpu/");
+}
+
+criterion_group!(wall_clock_benches, wall_clock);
+criterion_group! {
+    name = on_cpu_benches;
+    config = Criterion::default().with_measurement(OnCpuTime);
+    targets = on_cpu
+}
+criterion_main!(wall_clock_benches, on_cpu_benches);

@@ -1,14 +1,15 @@
 //! A planar LiDAR that writes ROS `sensor_msgs/LaserScan` ranges, fast enough for millions of scans.
 //!
 //! This is the simulator's hot loop. Each obstacle only visits the beams inside its angular sector
-//! (`bearing ± asin(r / d)` of its bounding disc, then of each part), and every visit is an exact analytic
+//! (`bearing ± asin(r / d)` of its bounding disc, then of each part, from a fast arctangent widened by more
+//! than its error), and every visit is an exact analytic
 //! ray–disc or ray–convex-polygon test; the walls are one ray–box exit per beam. DESIGN §6 measured the
 //! alternatives here for 12 obstacles: brute-force parry2d `cast_ray` 102 µs per scan, parry's BVH 23 µs,
 //! sector culling with parry 15 µs, sector culling with analytic tests 3.4 µs. parry2d stays the reference
 //! in the tests. The output is plain LaserScan geometry, so the simulator's scans go through exactly the
 //! same core observation code as a real robot's.
 
-use std::f64::consts::{PI, TAU};
+use std::f64::consts::{FRAC_PI_2, PI, TAU};
 use std::ops::Range;
 
 use asyncshield_core::math::Pose;
@@ -89,6 +90,8 @@ pub struct Lidar {
     world_directions: Vec<(f64, f64)>,
     /// Per-scan exact ranges in f64 (scratch).
     scratch: Vec<f64>,
+    /// Per-part edge terms of a polygon (scratch, see `PlacedPart::rays_from`).
+    slacks: Vec<f64>,
     rng: ChaCha8Rng,
 }
 
@@ -147,6 +150,7 @@ impl Lidar {
             directions,
             world_directions: vec![(0.0, 0.0); config.beams],
             scratch: vec![0.0; config.beams],
+            slacks: Vec::new(),
             rng: stream(seed, Stream::Lidar),
             config,
         })
@@ -252,9 +256,10 @@ impl Lidar {
                 let Some(ranges) = part_sector else {
                     continue;
                 };
+                let fan = part.rays_from(ox, oy, &mut self.slacks);
                 for beam in ranges.into_iter().flatten() {
                     let (dx, dy) = self.world_directions[beam];
-                    if let Some(t) = part.ray_entry(ox, oy, dx, dy, self.scratch[beam]) {
+                    if let Some(t) = fan.entry(dx, dy, self.scratch[beam]) {
                         self.scratch[beam] = t;
                     }
                 }
@@ -274,17 +279,20 @@ impl Lidar {
         range_max: f64,
     ) -> Option<[Range<usize>; 2]> {
         let (px, py) = (disc.x - ox, disc.y - oy);
-        let d = px.hypot(py);
-        if d - disc.r > range_max {
+        let (d2, r2) = (px * px + py * py, disc.r * disc.r);
+        // Both tests lean towards testing the obstacle: squares round differently from `hypot`.
+        let reach = disc.r + range_max;
+        if d2 > reach * reach * (1.0 + 1e-9) {
             return None;
         }
-        if d <= disc.r {
+        if d2 <= r2 * (1.0 + 1e-9) {
             return Some([0..self.config.beams, 0..0]);
         }
-        // A hair of slack so a beam that grazes the disc exactly at the tangent is still tested.
-        let half = (disc.r / d).asin() + 1e-9;
+        // `asin(r / d)` is `atan2(r, √(d² − r²))`; the approximate arctangent is widened by more than its
+        // error, so the sector holds every beam that can touch the disc (the ray tests decide exactly).
+        let half = approx_atan2(disc.r, (d2 - r2).sqrt()) + SECTOR_SLACK_RAD;
         // Sector start measured from beam 0, wrapped into [0, 2π).
-        let start = (py.atan2(px) - yaw - half - self.angle_min_rad).rem_euclid(TAU);
+        let start = (approx_atan2(py, px) - yaw - half - self.angle_min_rad).rem_euclid(TAU);
         let end = start + 2.0 * half;
         Some([
             self.beam_range(start, end),
@@ -305,6 +313,41 @@ impl Lidar {
             first as usize..last as usize + 1
         }
     }
+}
+
+/// Largest error of [`approx_atan2`], radians (measured bound 1.7e-6; the test checks this one).
+const APPROX_ATAN2_ERROR_RAD: f64 = 2e-6;
+
+/// Slack on each side of a culling sector: the error of its two arctangents, with room to spare.
+const SECTOR_SLACK_RAD: f64 = 10.0 * APPROX_ATAN2_ERROR_RAD;
+
+/// `atan2(y, x)` within [`APPROX_ATAN2_ERROR_RAD`], several times cheaper than libm's: sector culling needs
+/// conservative bounds, not correctly rounded angles. Octant reduction onto a degree-11 odd minimax
+/// polynomial for `atan` on `[0, 1]` (Hastings' coefficients, Abramowitz & Stegun 4.4.49's family).
+#[inline]
+fn approx_atan2(y: f64, x: f64) -> f64 {
+    const C: [f64; 6] = [
+        0.999_977_26,
+        -0.332_623_47,
+        0.193_543_46,
+        -0.116_432_87,
+        0.052_653_32,
+        -0.011_721_20,
+    ];
+    let (ax, ay) = (x.abs(), y.abs());
+    let steep = ay > ax;
+    let z = if steep { ax / ay } else { ay / ax };
+    let z2 = z * z;
+    // Plain multiply-adds: `f64::mul_add` is a slow libm call on targets without FMA.
+    let p = ((((C[5] * z2 + C[4]) * z2 + C[3]) * z2 + C[2]) * z2 + C[1]) * z2 + C[0];
+    let mut angle = z * p;
+    if steep {
+        angle = FRAC_PI_2 - angle;
+    }
+    if x < 0.0 {
+        angle = PI - angle;
+    }
+    if y < 0.0 { -angle } else { angle }
 }
 
 #[cfg(test)]
@@ -353,6 +396,59 @@ mod tests {
             t1 = t1.min(a.max(b));
         }
         (t0 <= t1).then_some(t0)
+    }
+
+    #[test]
+    fn approx_atan2_stays_within_its_error_bound_everywhere() {
+        let mut worst = 0.0f64;
+        for i in 0..100_000 {
+            let angle = -PI + TAU * f64::from(i) / 100_000.0;
+            for scale in [1e-3, 1.0, 7.0] {
+                let (y, x) = (scale * angle.sin(), scale * angle.cos());
+                let error = (approx_atan2(y, x) - y.atan2(x)).abs();
+                // ±π are the same direction.
+                worst = worst.max(error.min((error - TAU).abs()));
+            }
+        }
+        for (y, x) in [(0.0, 1.0), (1.0, 0.0), (0.0, -1.0), (-1.0, 0.0), (1.0, 1.0)] {
+            assert!((approx_atan2(y, x) - f64::atan2(y, x)).abs() <= APPROX_ATAN2_ERROR_RAD);
+        }
+        assert!(worst <= APPROX_ATAN2_ERROR_RAD, "worst error {worst:e} rad");
+    }
+
+    /// The beams whose direction passes within `r` of the disc centre, from exact trigonometry.
+    fn beams_touching(lidar: &Lidar, disc: &Disc, ox: f64, oy: f64, yaw: f64) -> Vec<usize> {
+        (0..lidar.beams())
+            .filter(|&k| {
+                let angle = yaw + lidar.beam_angle_rad(k);
+                let (dx, dy) = (angle.cos(), angle.sin());
+                let (px, py) = (disc.x - ox, disc.y - oy);
+                let along = px * dx + py * dy;
+                let off_axis = (px * dy - py * dx).abs();
+                (along >= 0.0 && off_axis <= disc.r) || px.hypot(py) <= disc.r
+            })
+            .collect()
+    }
+
+    #[test]
+    fn culling_sectors_hold_every_beam_that_can_touch_the_disc() {
+        let lidar = Lidar::new(exact(), 0).unwrap();
+        let mut rng = stream(11, Stream::Method);
+        for _ in 0..20_000 {
+            let disc = Disc {
+                x: rng.random_range(-6.0..6.0),
+                y: rng.random_range(-6.0..6.0),
+                r: rng.random_range(0.01..2.0),
+            };
+            let yaw = rng.random_range(-PI..PI);
+            let sector: Vec<usize> = match lidar.sector(&disc, 0.0, 0.0, yaw, f64::INFINITY) {
+                Some(ranges) => ranges.into_iter().flatten().collect(),
+                None => Vec::new(),
+            };
+            for k in beams_touching(&lidar, &disc, 0.0, 0.0, yaw) {
+                assert!(sector.contains(&k), "beam {k} misses {disc:?} at yaw {yaw}");
+            }
+        }
     }
 
     #[test]

@@ -252,9 +252,20 @@ impl Nearby {
     }
 }
 
-/// An open-list entry ordered as the tuple `(f, g, cell)`: one integer compare instead of three.
+/// An open-list entry ordered by `f`, then deeper first (larger `g`), then by cell index: one integer
+/// compare. With the static field as heuristic, every cell of every optimal path ties on `f`; preferring
+/// depth walks one of those paths to the horizon instead of flooding the whole tie set.
 fn open_key(f: u32, g: u32, cell: u32) -> u128 {
-    (u128::from(f) << 64) | (u128::from(g) << 32) | u128::from(cell)
+    (u128::from(f) << 64) | (u128::from(u32::MAX - g) << 32) | u128::from(cell)
+}
+
+/// The `(f, g, cell)` of an [`open_key`].
+fn open_entry(key: u128) -> (u32, u32, u32) {
+    (
+        (key >> 64) as u32,
+        u32::MAX - (key >> 32) as u32,
+        key as u32,
+    )
 }
 
 /// The emulator of one episode. Reuse it across episodes with [`VlaEmulator::reset`]; it keeps its buffers.
@@ -489,9 +500,9 @@ impl VlaEmulator {
         };
         self.open.clear();
         self.field[goal as usize] = 0;
-        self.open.push(Reverse(open_key(0, goal, 0)));
+        self.open.push(Reverse(open_key(0, 0, goal)));
         while let Some(Reverse(key)) = self.open.pop() {
-            let (cost, cell) = ((key >> 64) as u32, (key >> 32) as u32);
+            let (cost, _, cell) = open_entry(key);
             if cost > self.field[cell as usize] {
                 continue;
             }
@@ -513,7 +524,7 @@ impl VlaEmulator {
                 let candidate = cost + step;
                 if candidate < self.field[next as usize] {
                     self.field[next as usize] = candidate;
-                    self.open.push(Reverse(open_key(candidate, next, 0)));
+                    self.open.push(Reverse(open_key(candidate, 0, next)));
                 }
             }
         }
@@ -562,7 +573,7 @@ impl VlaEmulator {
         let mut expansions = 0;
         let mut complete = false;
         while let Some(Reverse(key)) = self.open.pop() {
-            let (g, cell) = ((key >> 32) as u32, key as u32);
+            let (_, g, cell) = open_entry(key);
             let state = self.state(cell);
             if state.closed || g > state.g {
                 continue;

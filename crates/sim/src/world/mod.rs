@@ -367,26 +367,24 @@ impl Obstacle {
         ) * *offset
     }
 
-    /// Whether this obstacle overlaps `other` (exact, parry2d, after disc prefilters).
+    /// Whether this obstacle overlaps `other` or comes within [`OBSTACLE_GAP_M`] of it: any pair of parts
+    /// does, tested analytically on the world-frame copies ([`PlacedPart::overlaps`]; parry2d is the
+    /// reference in tests).
     fn intersects(&self, other: &Obstacle) -> bool {
-        if !self.bound().overlaps(&other.bound()) {
-            return false;
-        }
-        for (i, a) in self.placed.iter().enumerate() {
-            for (j, b) in other.placed.iter().enumerate() {
-                if !a.bound().overlaps(&b.bound()) {
-                    continue;
-                }
-                let (_, shape_a) = &self.shape.parry_parts()[i];
-                let (_, shape_b) = &other.shape.parry_parts()[j];
-                if parry_intersects(&self.parry_pose(i), shape_a, &other.parry_pose(j), shape_b) {
-                    return true;
-                }
-            }
-        }
-        false
+        self.bound().overlaps(&Disc {
+            r: other.bound().r + OBSTACLE_GAP_M,
+            ..other.bound()
+        }) && self
+            .placed
+            .iter()
+            .any(|a| other.placed.iter().any(|b| a.overlaps(b, OBSTACLE_GAP_M)))
     }
 }
+
+/// The least gap kept between obstacles, metres: layouts and dynamic-obstacle moves treat anything nearer
+/// as an overlap. parry2d (f32) reports contact for gaps up to a few tenths of a millimetre, so without
+/// this the reference and the analytic test would disagree on grazing moves.
+const OBSTACLE_GAP_M: f64 = 1e-3;
 
 fn parry_intersects(
     pose_a: &ParryPose,

@@ -96,7 +96,52 @@ pub(crate) enum PlacedPart {
         bound: Disc,
         vertices: Vec<Point>,
         planes: Vec<HalfPlane>,
+        /// The same polygon in its body frame, computed once: moving it is then a rigid transform of
+        /// planes and centre, with no square roots.
+        body: PolygonBody,
     },
+}
+
+/// Body-frame half-planes and bounding disc of a polygon part.
+#[derive(Debug, Clone, PartialEq)]
+pub(crate) struct PolygonBody {
+    planes: Vec<HalfPlane>,
+    centre: Point,
+    radius_m: f64,
+}
+
+/// Added to a moved polygon's bounding radius so that the rounding of the rigid transform (≈1e-15 m on a
+/// 10 m map) can never leave a vertex outside the disc the culling relies on.
+const BOUND_PAD_M: f64 = 1e-9;
+
+impl PolygonBody {
+    /// Half-planes and bounding disc (about the vertex centroid) of counter-clockwise `vertices`.
+    fn new(vertices: &[Point]) -> Self {
+        let n = vertices.len();
+        let planes = (0..n)
+            .map(|i| {
+                let (a, b) = (vertices[i], vertices[(i + 1) % n]);
+                let (ex, ey) = (b.x - a.x, b.y - a.y);
+                let length = ex.hypot(ey);
+                // Counter-clockwise vertices: the outward normal is the edge turned clockwise.
+                let (nx, ny) = (ey / length, -ex / length);
+                HalfPlane {
+                    nx,
+                    ny,
+                    offset: nx * a.x + ny * a.y,
+                }
+            })
+            .collect();
+        let (sx, sy) = vertices
+            .iter()
+            .fold((0.0, 0.0), |(sx, sy), v| (sx + v.x, sy + v.y));
+        let centre = Point::new(sx / n as f64, sy / n as f64);
+        Self {
+            planes,
+            radius_m: farthest_m(vertices, centre.x, centre.y) + BOUND_PAD_M,
+            centre,
+        }
+    }
 }
 
 impl PlacedPart {
@@ -108,22 +153,19 @@ impl PlacedPart {
                 y: 0.0,
                 r: 0.0,
             }),
-            Part::Polygon { vertices } => Self::Polygon {
-                bound: Disc {
-                    x: 0.0,
-                    y: 0.0,
-                    r: 0.0,
-                },
-                vertices: vertices.clone(),
-                planes: vec![
-                    HalfPlane {
-                        nx: 0.0,
-                        ny: 0.0,
-                        offset: 0.0
-                    };
-                    vertices.len()
-                ],
-            },
+            Part::Polygon { vertices } => {
+                let body = PolygonBody::new(vertices);
+                Self::Polygon {
+                    bound: Disc {
+                        x: 0.0,
+                        y: 0.0,
+                        r: 0.0,
+                    },
+                    vertices: vertices.clone(),
+                    planes: body.planes.clone(),
+                    body,
+                }
+            }
         };
         placed.update(part, pose);
         placed
@@ -145,36 +187,76 @@ impl PlacedPart {
                     bound,
                     vertices,
                     planes,
+                    body,
                 },
-                Part::Polygon { vertices: body },
+                Part::Polygon { vertices: local },
             ) => {
-                for (world, local) in vertices.iter_mut().zip(body) {
+                for (world, local) in vertices.iter_mut().zip(local) {
                     *world = pose * local;
                 }
-                let n = vertices.len();
-                let (mut cx, mut cy) = (0.0, 0.0);
-                for (i, plane) in planes.iter_mut().enumerate() {
-                    let (a, b) = (vertices[i], vertices[(i + 1) % n]);
-                    let (ex, ey) = (b.x - a.x, b.y - a.y);
-                    let length = ex.hypot(ey);
-                    // Counter-clockwise vertices: the outward normal is the edge turned clockwise.
-                    let (nx, ny) = (ey / length, -ex / length);
+                // `n·x ≤ o` in the body frame is `(R n)·x ≤ o + (R n)·t` in the world frame.
+                let (cos, sin) = (pose.rotation.re, pose.rotation.im);
+                let t = pose.translation.vector;
+                for (plane, local) in planes.iter_mut().zip(&body.planes) {
+                    let (nx, ny) = (
+                        cos * local.nx - sin * local.ny,
+                        sin * local.nx + cos * local.ny,
+                    );
                     *plane = HalfPlane {
                         nx,
                         ny,
-                        offset: nx * a.x + ny * a.y,
+                        offset: local.offset + nx * t.x + ny * t.y,
                     };
-                    cx += a.x;
-                    cy += a.y;
                 }
-                let (cx, cy) = (cx / n as f64, cy / n as f64);
+                let centre = pose * body.centre;
                 *bound = Disc {
-                    x: cx,
-                    y: cy,
-                    r: farthest_m(vertices, cx, cy),
+                    x: centre.x,
+                    y: centre.y,
+                    r: body.radius_m,
                 };
             }
             _ => unreachable!("a placed part is always updated from the part it was made from"),
+        }
+    }
+
+    /// Whether two parts overlap or come within `margin_m` of each other: discs by their centre distance,
+    /// a disc and a polygon by the disc centre's distance to the polygon, two polygons by the
+    /// separating-axis theorem over both polygons' edge normals (an axis separates when the gap along it
+    /// exceeds `margin_m`, so near a corner-to-corner approach "within" reaches a little beyond
+    /// `margin_m`).
+    pub(crate) fn overlaps(&self, other: &PlacedPart, margin_m: f64) -> bool {
+        let (a, b) = (self.bound(), other.bound());
+        let (dx, dy) = (a.x - b.x, a.y - b.y);
+        let reach = a.r + b.r + margin_m;
+        if dx * dx + dy * dy > reach * reach {
+            return false;
+        }
+        match (self, other) {
+            (Self::Circle(_), Self::Circle(_)) => true,
+            (Self::Circle(disc), polygon) | (polygon, Self::Circle(disc)) => {
+                polygon.is_within(&Point::new(disc.x, disc.y), disc.r + margin_m)
+            }
+            (
+                Self::Polygon {
+                    vertices: va,
+                    planes: pa,
+                    ..
+                },
+                Self::Polygon {
+                    vertices: vb,
+                    planes: pb,
+                    ..
+                },
+            ) => {
+                let separates = |planes: &[HalfPlane], vertices: &[Point]| {
+                    planes.iter().any(|h| {
+                        vertices
+                            .iter()
+                            .all(|v| h.nx * v.x + h.ny * v.y - h.offset > margin_m)
+                    })
+                };
+                !(separates(pa, vb) || separates(pb, va))
+            }
         }
     }
 
@@ -197,41 +279,34 @@ impl PlacedPart {
     /// Distance along the unit ray `o + t·d` to where it first enters the part, if that is below `best`.
     ///
     /// A ray starting inside the part hits at `t = 0`.
-    #[inline]
+    #[cfg(test)]
     pub(crate) fn ray_entry(&self, ox: f64, oy: f64, dx: f64, dy: f64, best: f64) -> Option<f64> {
+        let mut slacks = Vec::new();
+        self.rays_from(ox, oy, &mut slacks).entry(dx, dy, best)
+    }
+
+    /// The rays from `(ox, oy)` into this part, with what does not depend on the direction worked out once
+    /// (`slacks` is the scratch buffer for a polygon's per-edge terms): a scan asks many beams.
+    #[inline]
+    pub(crate) fn rays_from<'a>(
+        &'a self,
+        ox: f64,
+        oy: f64,
+        slacks: &'a mut Vec<f64>,
+    ) -> RayFan<'a> {
         match self {
             Self::Circle(disc) => {
                 let (px, py) = (disc.x - ox, disc.y - oy);
-                let along = px * dx + py * dy;
-                let outside = px * px + py * py - disc.r * disc.r;
-                if outside <= 0.0 {
-                    return Some(0.0);
+                RayFan::Circle {
+                    px,
+                    py,
+                    outside: px * px + py * py - disc.r * disc.r,
                 }
-                let discriminant = along * along - outside;
-                if along <= 0.0 || discriminant < 0.0 {
-                    return None;
-                }
-                let t = along - discriminant.sqrt();
-                (t < best).then_some(t)
             }
             Self::Polygon { planes, .. } => {
-                // Cyrus–Beck clipping of the segment [0, best] against every half-plane.
-                let (mut enter, mut exit) = (0.0f64, best);
-                for plane in planes {
-                    let rate = plane.nx * dx + plane.ny * dy;
-                    let slack = plane.offset - (plane.nx * ox + plane.ny * oy);
-                    if rate > 0.0 {
-                        exit = exit.min(slack / rate);
-                    } else if rate < 0.0 {
-                        enter = enter.max(slack / rate);
-                    } else if slack < 0.0 {
-                        return None;
-                    }
-                    if enter > exit {
-                        return None;
-                    }
-                }
-                (enter < best).then_some(enter)
+                slacks.clear();
+                slacks.extend(planes.iter().map(|p| p.offset - (p.nx * ox + p.ny * oy)));
+                RayFan::Polygon { planes, slacks }
             }
         }
     }
@@ -285,6 +360,57 @@ impl PlacedPart {
                 // `min_i d_i <= r` is `any_i d_i <= r` (NaN distances count in neither).
                 let n = vertices.len();
                 (0..n).any(|i| segment_within(p, &vertices[i], &vertices[(i + 1) % n], radius_m))
+            }
+        }
+    }
+}
+
+/// Rays from one origin into one part ([`PlacedPart::rays_from`]).
+pub(crate) enum RayFan<'a> {
+    /// The disc centre relative to the origin and `|p|² − r²` (≤ 0: the origin is inside).
+    Circle { px: f64, py: f64, outside: f64 },
+    /// Edge half-planes and each one's `offset − n·o`.
+    Polygon {
+        planes: &'a [HalfPlane],
+        slacks: &'a [f64],
+    },
+}
+
+impl RayFan<'_> {
+    /// Distance along the unit direction `d` to where the ray first enters the part, if below `best`; a
+    /// ray starting inside hits at `t = 0`.
+    #[inline]
+    pub(crate) fn entry(&self, dx: f64, dy: f64, best: f64) -> Option<f64> {
+        match *self {
+            RayFan::Circle { px, py, outside } => {
+                if outside <= 0.0 {
+                    return Some(0.0);
+                }
+                let along = px * dx + py * dy;
+                let discriminant = along * along - outside;
+                if along <= 0.0 || discriminant < 0.0 {
+                    return None;
+                }
+                let t = along - discriminant.sqrt();
+                (t < best).then_some(t)
+            }
+            RayFan::Polygon { planes, slacks } => {
+                // Cyrus–Beck clipping of the segment [0, best] against every half-plane.
+                let (mut enter, mut exit) = (0.0f64, best);
+                for (plane, &slack) in planes.iter().zip(slacks) {
+                    let rate = plane.nx * dx + plane.ny * dy;
+                    if rate > 0.0 {
+                        exit = exit.min(slack / rate);
+                    } else if rate < 0.0 {
+                        enter = enter.max(slack / rate);
+                    } else if slack < 0.0 {
+                        return None;
+                    }
+                    if enter > exit {
+                        return None;
+                    }
+                }
+                (enter < best).then_some(enter)
             }
         }
     }

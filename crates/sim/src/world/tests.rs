@@ -127,6 +127,61 @@ fn generated_layouts_follow_the_rules_and_are_feasible() {
     }
 }
 
+/// Smallest parry2d distance between any two parts of `a` and `b` (zero when they overlap).
+fn parry_distance(a: &Obstacle, b: &Obstacle) -> f64 {
+    let mut best = f64::INFINITY;
+    for (i, (_, sa)) in a.shape.parry_parts().iter().enumerate() {
+        for (j, (_, sb)) in b.shape.parry_parts().iter().enumerate() {
+            let d = query::distance(&a.parry_pose(i), sa.as_ref(), &b.parry_pose(j), sb.as_ref());
+            best = best.min(f64::from(d.unwrap().distance));
+        }
+    }
+    best
+}
+
+#[test]
+fn analytic_overlap_agrees_with_parry() {
+    use rand::SeedableRng;
+    let mut rng = ChaCha8Rng::seed_from_u64(7);
+    let kinds = [
+        ShapeKind::Cylinder,
+        ShapeKind::ConvexPolygon,
+        ShapeKind::Irregular,
+    ];
+    let (mut overlapping, mut apart, mut grazing) = (0, 0, 0);
+    for _ in 0..4000 {
+        let obstacle = |rng: &mut ChaCha8Rng| {
+            let kind = kinds[rng.random_range(0..3)];
+            let shape = Shape::random(kind, rng.random_range(0.2..1.5), rng);
+            let at = pose(
+                rng.random_range(0.0..3.0),
+                rng.random_range(0.0..3.0),
+                rng.random_range(-PI..PI),
+            );
+            Obstacle::new(Arc::new(shape), at)
+        };
+        let (a, b) = (obstacle(&mut rng), obstacle(&mut rng));
+        // Near contact the answers rightly differ: parry works in f32 with a contact tolerance, and the
+        // analytic test keeps an `OBSTACLE_GAP_M` gap (a few times more at polygon corners).
+        if (1e-9..10.0 * OBSTACLE_GAP_M).contains(&parry_distance(&a, &b)) {
+            grazing += 1;
+            continue;
+        }
+        let expected = parry_overlap(&a, &b);
+        assert_eq!(a.intersects(&b), expected, "{a:?} vs {b:?}");
+        assert_eq!(b.intersects(&a), expected, "symmetric");
+        if expected {
+            overlapping += 1;
+        } else {
+            apart += 1;
+        }
+    }
+    assert!(
+        overlapping > 1000 && apart > 1000,
+        "both answers exercised: {overlapping} overlapping, {apart} apart, {grazing} grazing"
+    );
+}
+
 #[test]
 fn every_geometry_family_appears() {
     let mut seen = [0usize; 3];
@@ -211,11 +266,14 @@ fn dynamic_obstacles_move_within_limits_and_never_enter_walls_or_statics() {
                 assert!((0.1..=1.0).contains(&walk.turn_rate_rps.abs()));
                 assert!(moved <= 1.0 * dt_s + 1e-12, "speed limit");
                 assert!(inside_walls(&world, o), "seed {seed}: left the map");
-                let statics = world.obstacles().iter().filter(|s| !s.is_dynamic());
-                assert!(
-                    !statics.into_iter().any(|s| parry_overlap(s, o)),
-                    "seed {seed}: entered a static obstacle"
-                );
+                for s in world.obstacles().iter().filter(|s| !s.is_dynamic()) {
+                    assert!(
+                        !parry_overlap(s, o),
+                        "seed {seed}: entered a static obstacle (analytic overlap {}, parry distance {})",
+                        s.intersects(o),
+                        parry_distance(s, o)
+                    );
+                }
             }
         }
         let moving = world
