@@ -18,9 +18,8 @@ use asyncshield::daemon::config::Config;
 use asyncshield::daemon::msg::{self, Message};
 use asyncshield::daemon::pipeline::{InputKind, Pipeline};
 use asyncshield::daemon::status::State;
+use criterion::Criterion;
 use criterion::measurement::Measurement;
-use criterion::{Criterion, criterion_group, criterion_main};
-use on_cpu::OnCpuTime;
 use std::hint::black_box;
 
 const MS: i64 = 1_000_000;
@@ -128,18 +127,4 @@ fn benches<M: Measurement + 'static>(c: &mut Criterion<M>, prefix: &str) {
     });
 }
 
-fn wall_clock(c: &mut Criterion) {
-    benches(c, "");
-}
-
-fn on_cpu(c: &mut Criterion<OnCpuTime>) {
-    benches(c, "on_cpu/");
-}
-
-criterion_group!(wall_clock_benches, wall_clock);
-criterion_group! {
-    name = on_cpu_benches;
-    config = Criterion::default().with_measurement(OnCpuTime);
-    targets = on_cpu
-}
-criterion_main!(wall_clock_benches, on_cpu_benches);
+on_cpu::wall_and_cpu_main!(benches, "", "on_cpu/");

@@ -11,8 +11,7 @@ use std::hint::black_box;
 
 use asyncshield::netem::{Link, Profile};
 use criterion::measurement::Measurement;
-use criterion::{Criterion, Throughput, criterion_group, criterion_main};
-use on_cpu::OnCpuTime;
+use criterion::{Criterion, Throughput};
 
 /// Messages are sent every millisecond of virtual time: with `mixed` (mean delay 0.28 s, spikes to 1.5 s)
 /// about 240 are in flight at any moment.
@@ -47,18 +46,4 @@ fn link_throughput<M: Measurement>(c: &mut Criterion<M>, group_name: &str) {
     group.finish();
 }
 
-fn wall_clock(c: &mut Criterion) {
-    link_throughput(c, "netem_link_wall");
-}
-
-fn thread_cpu(c: &mut Criterion<OnCpuTime>) {
-    link_throughput(c, "netem_link_cpu");
-}
-
-criterion_group!(wall, wall_clock);
-criterion_group! {
-    name = cpu;
-    config = Criterion::default().with_measurement(OnCpuTime);
-    targets = thread_cpu
-}
-criterion_main!(wall, cpu);
+on_cpu::wall_and_cpu_main!(link_throughput, "netem_link_wall", "netem_link_cpu");

@@ -17,8 +17,7 @@ use asyncshield::sim::env::{OBSERVATION_LEN, VecEnv};
 use asyncshield::sim::method::PURE_PURSUIT_LOOKAHEAD_INDEX;
 use asyncshield::sim::scenario::Scenario;
 use criterion::measurement::Measurement;
-use criterion::{Criterion, Throughput, criterion_group, criterion_main};
-use on_cpu::OnCpuTime;
+use criterion::{Criterion, Throughput};
 use std::hint::black_box;
 
 const WORLDS: usize = 16;
@@ -66,18 +65,4 @@ fn vec_env_step<M: Measurement>(c: &mut Criterion<M>, prefix: &str) {
     group.finish();
 }
 
-fn wall_clock(c: &mut Criterion) {
-    vec_env_step(c, "");
-}
-
-fn on_cpu(c: &mut Criterion<OnCpuTime>) {
-    vec_env_step(c, "on_cpu/");
-}
-
-criterion_group!(wall_clock_benches, wall_clock);
-criterion_group! {
-    name = on_cpu_benches;
-    config = Criterion::default().with_measurement(OnCpuTime);
-    targets = on_cpu
-}
-criterion_main!(wall_clock_benches, on_cpu_benches);
+on_cpu::wall_and_cpu_main!(vec_env_step, "", "on_cpu/");

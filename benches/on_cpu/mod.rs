@@ -42,3 +42,27 @@ impl Measurement for OnCpuTime {
         WALL.formatter()
     }
 }
+
+/// `criterion_main!` for a benchmark function `bench(c, label)` run twice: with criterion's wall clock and
+/// `wall_label`, then with [`OnCpuTime`] and `cpu_label` (what each label means — a name prefix or a group
+/// name — is the function's business).
+macro_rules! wall_and_cpu_main {
+    ($bench:path, $wall_label:expr, $cpu_label:expr) => {
+        fn wall_clock(c: &mut ::criterion::Criterion) {
+            $bench(c, $wall_label);
+        }
+
+        fn on_cpu(c: &mut ::criterion::Criterion<on_cpu::OnCpuTime>) {
+            $bench(c, $cpu_label);
+        }
+
+        ::criterion::criterion_group!(wall_clock_benches, wall_clock);
+        ::criterion::criterion_group! {
+            name = on_cpu_benches;
+            config = ::criterion::Criterion::default().with_measurement(on_cpu::OnCpuTime);
+            targets = on_cpu
+        }
+        ::criterion::criterion_main!(wall_clock_benches, on_cpu_benches);
+    };
+}
+pub(crate) use wall_and_cpu_main;
