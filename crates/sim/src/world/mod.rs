@@ -371,13 +371,11 @@ impl Obstacle {
     /// does, tested analytically on the world-frame copies ([`PlacedPart::overlaps`]; parry2d is the
     /// reference in tests).
     fn intersects(&self, other: &Obstacle) -> bool {
-        self.bound().overlaps(&Disc {
-            r: other.bound().r + OBSTACLE_GAP_M,
-            ..other.bound()
-        }) && self
-            .placed
-            .iter()
-            .any(|a| other.placed.iter().any(|b| a.overlaps(b, OBSTACLE_GAP_M)))
+        self.bound().is_near(&other.bound(), OBSTACLE_GAP_M)
+            && self
+                .placed
+                .iter()
+                .any(|a| other.placed.iter().any(|b| a.overlaps(b, OBSTACLE_GAP_M)))
     }
 }
 

@@ -23,8 +23,13 @@ pub struct Disc {
 impl Disc {
     /// Whether two discs overlap (touching counts).
     pub fn overlaps(&self, other: &Disc) -> bool {
+        self.is_near(other, 0.0)
+    }
+
+    /// Whether two discs overlap or come within `gap_m` of each other.
+    pub(crate) fn is_near(&self, other: &Disc, gap_m: f64) -> bool {
         let (dx, dy) = (self.x - other.x, self.y - other.y);
-        let reach = self.r + other.r;
+        let reach = self.r + other.r + gap_m;
         dx * dx + dy * dy <= reach * reach
     }
 
@@ -225,10 +230,7 @@ impl PlacedPart {
     /// exceeds `margin_m`, so near a corner-to-corner approach "within" reaches a little beyond
     /// `margin_m`).
     pub(crate) fn overlaps(&self, other: &PlacedPart, margin_m: f64) -> bool {
-        let (a, b) = (self.bound(), other.bound());
-        let (dx, dy) = (a.x - b.x, a.y - b.y);
-        let reach = a.r + b.r + margin_m;
-        if dx * dx + dy * dy > reach * reach {
+        if !self.bound().is_near(&other.bound(), margin_m) {
             return false;
         }
         match (self, other) {
