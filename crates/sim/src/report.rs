@@ -7,6 +7,9 @@
 //! - **Table II** (ablations): AsyncShield (Full), w/o temporal alignment, w/o RL adapter, w/o safety.
 //! - **Table III** (cross-embodiment): AsyncShield on the Doggo / Racecar scenarios, with the Collision
 //!   Radius Inflation in force (robot radius − the model's trained radius).
+//! - **Paired with AsyncShield** (beyond the paper): on each Table I/II scenario, AsyncShield (Full) against
+//!   every other method seed by seed — the seeds only one of the two solved, and the exact McNemar p-value
+//!   ([`crate::paired`]).
 //!
 //! Scenarios named in the paper's Table III go to Table III; every other scenario is a column group of
 //! Tables I and II. Under each of our rows is the paper's, where the paper has one ([`crate::paper`]).
@@ -21,6 +24,7 @@ use serde::Serialize;
 
 use crate::baselines::MethodId;
 use crate::eval::{Evaluation, MethodStatus, ScenarioResult};
+use crate::paired::Paired;
 use crate::paper::{self, PaperRow, Table};
 
 /// Rows of Table I, in order (the paper's four, then ours).
@@ -144,6 +148,26 @@ pub struct TableColumn {
     pub rows: Vec<Row>,
 }
 
+/// AsyncShield (Full) against one other method on one scenario, on the seeds both ran.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct PairedRow {
+    /// The other method.
+    pub method: MethodId,
+    /// Its label.
+    pub label: &'static str,
+    /// A = AsyncShield (Full), B = `method`.
+    pub paired: Paired,
+}
+
+/// Every paired comparison on one scenario.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct PairedColumn {
+    /// Scenario name.
+    pub scenario: String,
+    /// One row per other method that ran, in request order.
+    pub rows: Vec<PairedRow>,
+}
+
 /// Every table of an evaluation.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Report {
@@ -153,6 +177,8 @@ pub struct Report {
     pub table_ii: Vec<TableColumn>,
     /// Table III rows (one column per embodiment scenario).
     pub table_iii: Vec<TableColumn>,
+    /// AsyncShield against the others, seed by seed, on the scenarios of Tables I and II.
+    pub paired: Vec<PairedColumn>,
     /// `asyncshield.trained_radius_m` of the AsyncShield model, m.
     pub trained_radius_m: Option<f64>,
 }
@@ -217,6 +243,50 @@ fn column(
     }
 }
 
+/// Success per seed of the episodes of `method` that ran (none when it did not run).
+fn successes_by_seed(scenario: &ScenarioResult, method: MethodId) -> Vec<(u64, bool)> {
+    match scenario.method(method).map(|m| &m.status) {
+        Some(MethodStatus::Ran { episodes }) => episodes
+            .iter()
+            .filter_map(|e| {
+                let summary = e.summary.as_ref().ok()?;
+                Some((e.seed, summary.outcome == Outcome::Success))
+            })
+            .collect(),
+        _ => Vec::new(),
+    }
+}
+
+fn paired_column(scenario: &ScenarioResult) -> PairedColumn {
+    let reference = successes_by_seed(scenario, MethodId::AsyncShield);
+    let rows = if reference.is_empty() {
+        Vec::new()
+    } else {
+        scenario
+            .methods
+            .iter()
+            .filter(|m| m.method != MethodId::AsyncShield)
+            .filter_map(|m| {
+                let other: std::collections::HashMap<u64, bool> =
+                    successes_by_seed(scenario, m.method).into_iter().collect();
+                (!other.is_empty()).then(|| PairedRow {
+                    method: m.method,
+                    label: m.label,
+                    paired: Paired::of(
+                        reference
+                            .iter()
+                            .filter_map(|(seed, a)| other.get(seed).map(|b| (*a, *b))),
+                    ),
+                })
+            })
+            .collect()
+    };
+    PairedColumn {
+        scenario: scenario.name.clone(),
+        rows,
+    }
+}
+
 impl Report {
     /// The tables of `evaluation`.
     pub fn new(evaluation: &Evaluation) -> Self {
@@ -241,6 +311,11 @@ impl Report {
                 .iter()
                 .map(|s| column(s, &[MethodId::AsyncShield], Table::CrossEmbodiment, t))
                 .filter(has_rows)
+                .collect(),
+            paired: profiles
+                .iter()
+                .map(|s| paired_column(s))
+                .filter(|c| !c.rows.is_empty())
                 .collect(),
             trained_radius_m: t,
         }
@@ -351,9 +426,63 @@ impl Report {
         md
     }
 
+    /// The paired comparisons as Markdown: one row per method, one cell per scenario.
+    pub fn paired_markdown(&self) -> String {
+        let mut md = String::from("## Paired with AsyncShield (Full), same seeds\n\n");
+        if self.paired.is_empty() {
+            md += "AsyncShield (Full) did not run, or nothing ran beside it.\n";
+            return md;
+        }
+        md += "Per cell: seeds only AsyncShield (Full) solved : seeds only the row's method solved, and the \
+               exact two-sided McNemar p-value of \"both succeed equally often\" (the seeds both solved or \
+               both failed carry no information about the difference).\n\n| Method |";
+        for c in &self.paired {
+            let _ = write!(md, " {} |", c.scenario);
+        }
+        md += "\n|---|";
+        md += &"---|".repeat(self.paired.len());
+        md.push('\n');
+        let mut methods: Vec<(MethodId, &str)> = Vec::new();
+        for row in self.paired.iter().flat_map(|c| &c.rows) {
+            if !methods.iter().any(|(m, _)| *m == row.method) {
+                methods.push((row.method, row.label));
+            }
+        }
+        for (method, label) in methods {
+            let _ = write!(md, "| {label} |");
+            for c in &self.paired {
+                match c.rows.iter().find(|r| r.method == method) {
+                    Some(r) => {
+                        let p = &r.paired;
+                        let _ = write!(
+                            md,
+                            " {} : {}, p = {} |",
+                            p.only_a,
+                            p.only_b,
+                            p_cell(p.p_value)
+                        );
+                    }
+                    None => md += " — |",
+                }
+            }
+            md.push('\n');
+        }
+        md
+    }
+
     /// Every table, JSON (metrics and the paper's numbers; per-episode data is in the CSV).
     pub fn to_json(&self) -> String {
         serde_json::to_string_pretty(self).expect("reports serialise")
+    }
+}
+
+/// Two significant digits; scientific below 0.001.
+fn p_cell(p: f64) -> String {
+    if p >= 0.001 {
+        let decimals = (1 - p.log10().floor() as i32).max(2) as usize;
+        format!("{p:.decimals$}")
+    } else {
+        format!("{p:.1e}")
     }
 }
 
@@ -528,16 +657,18 @@ pub fn write(evaluation: &Evaluation, dir: &Path) -> Result<Vec<PathBuf>, std::i
     };
     std::fs::create_dir_all(dir).map_err(with_path(dir))?;
     let report = Report::new(evaluation);
-    let (t1, t2, t3) = (
+    let (t1, t2, t3, paired) = (
         report.table_i_markdown(),
         report.table_ii_markdown(),
         report.table_iii_markdown(),
+        report.paired_markdown(),
     );
-    let all = format!("{t1}\n{t2}\n{t3}");
+    let all = format!("{t1}\n{t2}\n{t3}\n{paired}");
     let files = [
         ("table1.md", t1),
         ("table2.md", t2),
         ("table3.md", t3),
+        ("paired.md", paired),
         ("tables.md", all),
         ("results.json", report.to_json()),
         ("episodes.csv", episodes_csv(evaluation)),
@@ -644,6 +775,50 @@ mod tests {
                 ],
             }],
         }
+    }
+
+    #[test]
+    fn asyncshield_is_paired_seed_by_seed_with_every_method_that_ran() {
+        let mut evaluation = synthetic();
+        assert!(
+            Report::new(&evaluation).paired.is_empty(),
+            "no AsyncShield, no pairs"
+        );
+        assert!(
+            Report::new(&evaluation)
+                .paired_markdown()
+                .contains("did not run")
+        );
+        use Outcome::*;
+        // Seed 1 is missing: pairs are formed on the seeds both ran.
+        let ours = vec![
+            episode(0, Collision, 4.0, 80, 0.5, 0),
+            episode(2, Success, 9.0, 180, 0.5, 0),
+        ];
+        evaluation.scenarios[0].methods.push(MethodResult {
+            method: MethodId::AsyncShield,
+            label: MethodId::AsyncShield.label(),
+            status: MethodStatus::Ran { episodes: ours },
+        });
+        let report = Report::new(&evaluation);
+        let rows = &report.paired[0].rows;
+        // RTC: seed 0 S, seed 2 C; Naive: seed 0 S, seed 2 S. The unavailable A2C2 has no row.
+        let counts: Vec<_> = rows
+            .iter()
+            .map(|r| (r.method, r.paired.pairs, r.paired.only_a, r.paired.only_b))
+            .collect();
+        assert_eq!(
+            counts,
+            [(MethodId::Rtc, 2, 1, 1), (MethodId::Naive, 2, 0, 1)]
+        );
+        let md = report.paired_markdown();
+        assert!(md.contains("| Naive | 0 : 1, p = 1.00 |"), "{md}");
+        assert!(!md.contains("A2C2"), "{md}");
+        assert_eq!(p_cell(2.374e-4), "2.4e-4");
+        assert_eq!(
+            (p_cell(0.1215), p_cell(0.0438), p_cell(0.00283)),
+            ("0.12".into(), "0.044".into(), "0.0028".into())
+        );
     }
 
     #[test]
