@@ -16,6 +16,7 @@
 //! Metrics are core's ([`asyncshield_core::metrics::aggregate`]): one definition everywhere. Nothing here
 //! depends on time or thread count, so the same evaluation gives the same bytes.
 
+use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
@@ -243,44 +244,37 @@ fn column(
     }
 }
 
-/// Success per seed of the episodes of `method` that ran (none when it did not run).
-fn successes_by_seed(scenario: &ScenarioResult, method: MethodId) -> Vec<(u64, bool)> {
-    match scenario.method(method).map(|m| &m.status) {
-        Some(MethodStatus::Ran { episodes }) => episodes
+/// Success of `method` per episode seed (`EpisodeSummary::episode`, the key the shared-success set pairs
+/// on); empty when it did not run.
+fn successes_by_seed(scenario: &ScenarioResult, method: MethodId) -> BTreeMap<u64, bool> {
+    scenario.method(method).map_or_else(BTreeMap::new, |m| {
+        m.status
+            .summaries()
             .iter()
-            .filter_map(|e| {
-                let summary = e.summary.as_ref().ok()?;
-                Some((e.seed, summary.outcome == Outcome::Success))
-            })
-            .collect(),
-        _ => Vec::new(),
-    }
+            .map(|s| (s.episode, s.outcome == Outcome::Success))
+            .collect()
+    })
 }
 
 fn paired_column(scenario: &ScenarioResult) -> PairedColumn {
     let reference = successes_by_seed(scenario, MethodId::AsyncShield);
-    let rows = if reference.is_empty() {
-        Vec::new()
-    } else {
-        scenario
-            .methods
-            .iter()
-            .filter(|m| m.method != MethodId::AsyncShield)
-            .filter_map(|m| {
-                let other: std::collections::HashMap<u64, bool> =
-                    successes_by_seed(scenario, m.method).into_iter().collect();
-                (!other.is_empty()).then(|| PairedRow {
-                    method: m.method,
-                    label: m.label,
-                    paired: Paired::of(
-                        reference
-                            .iter()
-                            .filter_map(|(seed, a)| other.get(seed).map(|b| (*a, *b))),
-                    ),
-                })
+    let rows = scenario
+        .methods
+        .iter()
+        .filter(|m| m.method != MethodId::AsyncShield && !reference.is_empty())
+        .filter_map(|m| {
+            let other = successes_by_seed(scenario, m.method);
+            (!other.is_empty()).then(|| PairedRow {
+                method: m.method,
+                label: m.label,
+                paired: Paired::of(
+                    reference
+                        .iter()
+                        .filter_map(|(seed, a)| other.get(seed).map(|b| (*a, *b))),
+                ),
             })
-            .collect()
-    };
+        })
+        .collect();
     PairedColumn {
         scenario: scenario.name.clone(),
         rows,
@@ -442,12 +436,12 @@ impl Report {
         md += "\n|---|";
         md += &"---|".repeat(self.paired.len());
         md.push('\n');
-        let mut methods: Vec<(MethodId, &str)> = Vec::new();
-        for row in self.paired.iter().flat_map(|c| &c.rows) {
-            if !methods.iter().any(|(m, _)| *m == row.method) {
-                methods.push((row.method, row.label));
-            }
-        }
+        // Rows in the first scenario's order, as in the other tables.
+        let methods: Vec<(MethodId, &str)> = self.paired[0]
+            .rows
+            .iter()
+            .map(|r| (r.method, r.label))
+            .collect();
         for (method, label) in methods {
             let _ = write!(md, "| {label} |");
             for c in &self.paired {
