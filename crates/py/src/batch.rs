@@ -1,10 +1,15 @@
 //! The batched stepping behind the Python module, in plain Rust (testable with `cargo test`, no Python).
 //!
-//! A [`Batch`] is the simulator's [`VecEnv`] split into shards that step on separate OS threads, writing
-//! into owned buffers that the Python layer hands to numpy without copying element by element.
+//! A [`Batch`] is the simulator's [`VecEnv`] split into one shard per world, stepped on a persistent rayon
+//! pool of the requested size, writing into owned buffers that the Python layer hands to numpy without
+//! copying element by element. One shard per world lets the pool balance the uneven steps (a reset or a VLA
+//! plan costs ten to twenty ordinary steps); a persistent pool avoids spawning threads every step, which cost
+//! ≈ 85 µs per step on the 2-core machine (measured in `crates/py/README.md`).
 
 use std::collections::HashMap;
 use std::ops::Range;
+
+use rayon::prelude::*;
 
 use asyncshield_core::intent::{IntentConfig, LOOKAHEAD_POINTS};
 use asyncshield_core::observation::{LIDAR_BINS, OBS_LEN, OBS_VERSION, ObservationConfig};
@@ -142,7 +147,7 @@ pub struct A2c2State {
     pub expert_subgoal: Vec<f32>,
 }
 
-/// One thread's share of the worlds.
+/// One world and its output buffers.
 #[derive(Debug)]
 struct Shard {
     env: VecEnv,
@@ -184,10 +189,12 @@ impl Shard {
     }
 }
 
-/// `N` worlds of one scenario, split into `threads` shards stepped in parallel.
+/// `N` worlds of one scenario, stepped in parallel on `threads` threads.
 #[derive(Debug)]
 pub struct Batch {
     shards: Vec<Shard>,
+    /// `None` for one thread: the caller's thread steps every world.
+    pool: Option<rayon::ThreadPool>,
     num_envs: usize,
     trained_radius_m: f64,
     a2c2: bool,
@@ -215,9 +222,19 @@ impl Batch {
         };
         let loaded = Scenario::load(scenario).map_err(|e| scenario_err(&e))?;
         let threads = threads.min(num_envs);
-        let mut shards = Vec::with_capacity(threads);
-        for t in 0..threads {
-            let worlds = (t * num_envs / threads)..((t + 1) * num_envs / threads);
+        let pool = if threads > 1 {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .thread_name(|i| format!("asyncshield-env-{i}"))
+                .build()
+                .map_err(|e| BatchError::Invalid(format!("cannot start {threads} threads: {e}")))?;
+            Some(pool)
+        } else {
+            None
+        };
+        let mut shards = Vec::with_capacity(num_envs);
+        for world in 0..num_envs {
+            let worlds = world..world + 1;
             let mut env =
                 VecEnv::new_worlds(loaded.clone(), worlds.clone()).map_err(|e| scenario_err(&e))?;
             if a2c2 {
@@ -232,6 +249,7 @@ impl Batch {
         let trained_radius_m = shards[0].env.trained_radius_m();
         Ok(Self {
             shards,
+            pool,
             num_envs,
             trained_radius_m,
             a2c2,
@@ -314,14 +332,13 @@ impl Batch {
             self.num_envs * ACT_DIM,
             "actions must hold N·2 floats"
         );
-        if let [only] = self.shards.as_mut_slice() {
-            only.step(actions);
-        } else {
-            std::thread::scope(|scope| {
-                for shard in &mut self.shards {
-                    scope.spawn(|| shard.step(actions));
-                }
-            });
+        match &self.pool {
+            Some(pool) => pool.install(|| {
+                self.shards
+                    .par_iter_mut()
+                    .for_each(|shard| shard.step(actions));
+            }),
+            None => self.shards.iter_mut().for_each(|shard| shard.step(actions)),
         }
         let mut all = StepBuffers::default();
         for shard in &self.shards {
@@ -350,7 +367,9 @@ mod tests {
 
     #[test]
     fn thread_count_does_not_change_results() {
-        assert_eq!(rollout(1, 11, 40), rollout(2, 11, 40));
+        let one = rollout(1, 11, 40);
+        assert_eq!(one, rollout(2, 11, 40));
+        assert_eq!(one, rollout(3, 11, 40));
     }
 
     #[test]
