@@ -1,7 +1,7 @@
 //! The `asyncshield_env` Python module: [`PyVecEnv`] over the simulator's batched `VecEnv`.
 //!
 //! numpy in, numpy out, one call per step for all worlds: the actions are read as one contiguous `f32`
-//! slice, the worlds step with the GIL released (split over `threads` OS threads), and the outputs are
+//! slice, the worlds step with the GIL released (on a persistent pool of `threads` threads), and the outputs are
 //! moved into fresh numpy arrays without copying element by element.
 
 use std::collections::HashMap;
