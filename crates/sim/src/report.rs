@@ -244,37 +244,41 @@ fn column(
     }
 }
 
-/// Success of `method` per episode seed (`EpisodeSummary::episode`, the key the shared-success set pairs
-/// on); empty when it did not run.
-fn successes_by_seed(scenario: &ScenarioResult, method: MethodId) -> BTreeMap<u64, bool> {
-    scenario.method(method).map_or_else(BTreeMap::new, |m| {
-        m.status
-            .summaries()
-            .iter()
-            .map(|s| (s.episode, s.outcome == Outcome::Success))
-            .collect()
-    })
+/// Success per episode seed (`EpisodeSummary::episode`, the key the shared-success set pairs on); empty
+/// when the method did not run.
+fn successes_by_seed(status: &MethodStatus) -> BTreeMap<u64, bool> {
+    status
+        .summaries()
+        .iter()
+        .map(|s| (s.episode, s.outcome == Outcome::Success))
+        .collect()
 }
 
 fn paired_column(scenario: &ScenarioResult) -> PairedColumn {
-    let reference = successes_by_seed(scenario, MethodId::AsyncShield);
-    let rows = scenario
-        .methods
-        .iter()
-        .filter(|m| m.method != MethodId::AsyncShield && !reference.is_empty())
-        .filter_map(|m| {
-            let other = successes_by_seed(scenario, m.method);
-            (!other.is_empty()).then(|| PairedRow {
-                method: m.method,
-                label: m.label,
-                paired: Paired::of(
-                    reference
-                        .iter()
-                        .filter_map(|(seed, a)| other.get(seed).map(|b| (*a, *b))),
-                ),
+    let reference = scenario
+        .method(MethodId::AsyncShield)
+        .map_or_else(BTreeMap::new, |m| successes_by_seed(&m.status));
+    let rows = if reference.is_empty() {
+        Vec::new()
+    } else {
+        scenario
+            .methods
+            .iter()
+            .filter(|m| m.method != MethodId::AsyncShield)
+            .filter_map(|m| {
+                let other = successes_by_seed(&m.status);
+                (!other.is_empty()).then(|| PairedRow {
+                    method: m.method,
+                    label: m.label,
+                    paired: Paired::of(
+                        reference
+                            .iter()
+                            .filter_map(|(seed, a)| other.get(seed).map(|b| (*a, *b))),
+                    ),
+                })
             })
-        })
-        .collect();
+            .collect()
+    };
     PairedColumn {
         scenario: scenario.name.clone(),
         rows,
