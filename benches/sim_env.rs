@@ -7,6 +7,11 @@
 //! episodes end the way a competent policy's do — at the goal, in a collision or at the time limit — and the
 //! reset rate is realistic. steps/s = 16 / (time per iteration).
 //!
+//! Two worlds: the paper's `paper_train` (obstacle equivalent radius U(0.2, 2.0) m), and
+//! `paper_train_small_obstacles` (`crates/sim/examples/paper-train-small-obstacles.toml`, U(0.2, 1.0) m, the
+//! sensitivity study of `models/asyncshield-small-obstacles.md`). The gap between them is the VLA emulator's
+//! A* filling pockets that large dynamic obstacles close off (`crates/sim/README.md#measured`).
+//!
 //! Run: `cargo bench --bench sim_env`. Like `benches/core.rs` it runs twice: with criterion's wall clock
 //! and as `on_cpu/…` with the benchmark thread's CPU time, which a busy neighbour on this shared machine
 //! does not inflate (steps/s *per core* is what the CPU-time figure gives).
@@ -25,43 +30,61 @@ const WORLDS: usize = 16;
 /// Index of the pure-pursuit look-ahead point's x in the observation (points come first, `x, y` interleaved).
 const PURSUIT_X: usize = 2 * PURE_PURSUIT_LOOKAHEAD_INDEX;
 
-fn vec_env_step<M: Measurement>(c: &mut Criterion<M>, prefix: &str) {
-    let scenario = Scenario::preset("paper-train").expect("the paper-train preset loads");
-    let mut env = VecEnv::new(scenario, WORLDS).expect("16 paper-train worlds");
-    let mut obs = vec![0.0f32; WORLDS * OBSERVATION_LEN];
-    let mut final_obs = obs.clone();
-    let (mut reward, mut cost, mut clearance) = (
-        vec![0.0f32; WORLDS],
-        vec![0.0f32; WORLDS],
-        vec![0.0f32; WORLDS],
+/// The scenarios measured, by bench name.
+fn scenarios() -> [(&'static str, Scenario); 2] {
+    let small = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/crates/sim/examples/paper-train-small-obstacles.toml"
     );
-    let (mut terminated, mut truncated) = (vec![false; WORLDS], vec![false; WORLDS]);
-    let mut actions = vec![0.0f32; 2 * WORLDS];
-    env.reset(0, &mut obs);
+    [
+        (
+            "paper_train",
+            Scenario::preset("paper-train").expect("the paper-train preset loads"),
+        ),
+        (
+            "paper_train_small_obstacles",
+            Scenario::load(small).expect("the small-obstacle training scenario loads"),
+        ),
+    ]
+}
 
+fn vec_env_step<M: Measurement>(c: &mut Criterion<M>, prefix: &str) {
     let mut group = c.benchmark_group(format!("{prefix}vec_env"));
     group.throughput(Throughput::Elements(WORLDS as u64));
-    group.bench_function("step_16_worlds_with_autoreset/paper_train", |b| {
-        b.iter(|| {
-            for (action, world_obs) in actions
-                .chunks_exact_mut(2)
-                .zip(obs.chunks_exact(OBSERVATION_LEN))
-            {
-                action.copy_from_slice(&world_obs[PURSUIT_X..PURSUIT_X + 2]);
-            }
-            env.step(
-                &actions,
-                &mut obs,
-                &mut reward,
-                &mut cost,
-                &mut terminated,
-                &mut truncated,
-                &mut final_obs,
-                &mut clearance,
-            );
-            black_box(reward[0])
-        })
-    });
+    for (name, scenario) in scenarios() {
+        let mut env = VecEnv::new(scenario, WORLDS).expect("16 worlds");
+        let mut obs = vec![0.0f32; WORLDS * OBSERVATION_LEN];
+        let mut final_obs = obs.clone();
+        let (mut reward, mut cost, mut clearance) = (
+            vec![0.0f32; WORLDS],
+            vec![0.0f32; WORLDS],
+            vec![0.0f32; WORLDS],
+        );
+        let (mut terminated, mut truncated) = (vec![false; WORLDS], vec![false; WORLDS]);
+        let mut actions = vec![0.0f32; 2 * WORLDS];
+        env.reset(0, &mut obs);
+        group.bench_function(format!("step_16_worlds_with_autoreset/{name}"), |b| {
+            b.iter(|| {
+                for (action, world_obs) in actions
+                    .chunks_exact_mut(2)
+                    .zip(obs.chunks_exact(OBSERVATION_LEN))
+                {
+                    action.copy_from_slice(&world_obs[PURSUIT_X..PURSUIT_X + 2]);
+                }
+                env.step(
+                    &actions,
+                    &mut obs,
+                    &mut reward,
+                    &mut cost,
+                    &mut terminated,
+                    &mut truncated,
+                    &mut final_obs,
+                    &mut clearance,
+                );
+                black_box(reward[0])
+            })
+        });
+    }
     group.finish();
 }
 

@@ -92,6 +92,8 @@ pub struct Lidar {
     scratch: Vec<f64>,
     /// Per-part edge terms of a polygon (scratch, see `PlacedPart::rays_from`).
     slacks: Vec<f64>,
+    /// Per-scan obstacles, nearest first, with their [`nearest_return_m`] (scratch).
+    order: Vec<(f64, usize)>,
     rng: ChaCha8Rng,
 }
 
@@ -151,6 +153,7 @@ impl Lidar {
             world_directions: vec![(0.0, 0.0); config.beams],
             scratch: vec![0.0; config.beams],
             slacks: Vec::new(),
+            order: Vec::new(),
             rng: stream(seed, Stream::Lidar),
             config,
         })
@@ -239,7 +242,20 @@ impl Lidar {
             *range = bounds.ray_exit(ox, oy, dir.0, dir.1);
         }
         let range_max = self.config.range_max_m;
-        for obstacle in world.obstacles() {
+        // Nearest obstacles first, so that a beam already stopped closer than a part can reach skips that
+        // part's ray test. A range is the minimum over every part's entry, whatever the order: bit-identical.
+        let mut order = std::mem::take(&mut self.order);
+        order.clear();
+        order.extend(
+            world
+                .obstacles()
+                .iter()
+                .enumerate()
+                .map(|(i, o)| (nearest_return_m(&o.bound(), ox, oy), i)),
+        );
+        order.sort_unstable_by(|a, b| a.0.total_cmp(&b.0));
+        for &(_, index) in &order {
+            let obstacle = &world.obstacles()[index];
             let bound = obstacle.bound();
             let Some(sector) = self.sector(&bound, ox, oy, yaw, range_max) else {
                 continue;
@@ -248,16 +264,21 @@ impl Lidar {
             let single = parts.len() == 1;
             for part in parts {
                 // A single part's sector is the obstacle's; compound parts get their own, tighter one.
+                let part_bound = if single { bound } else { part.bound() };
                 let part_sector = if single {
                     Some(sector.clone())
                 } else {
-                    self.sector(&part.bound(), ox, oy, yaw, range_max)
+                    self.sector(&part_bound, ox, oy, yaw, range_max)
                 };
                 let Some(ranges) = part_sector else {
                     continue;
                 };
+                let near = nearest_return_m(&part_bound, ox, oy);
                 let fan = part.rays_from(ox, oy, &mut self.slacks);
                 for beam in ranges.into_iter().flatten() {
+                    if self.scratch[beam] <= near {
+                        continue;
+                    }
                     let (dx, dy) = self.world_directions[beam];
                     if let Some(t) = fan.entry(dx, dy, self.scratch[beam]) {
                         self.scratch[beam] = t;
@@ -265,6 +286,7 @@ impl Lidar {
                 }
             }
         }
+        self.order = order;
     }
 
     /// The beams that can hit `disc` (at most two index ranges, the second for a sector that wraps past
@@ -313,6 +335,18 @@ impl Lidar {
             first as usize..last as usize + 1
         }
     }
+}
+
+/// Absolute slack below a bounding disc's nearest point in [`nearest_return_m`], m: far above the
+/// rounding of a ray entry (≈ 1e-14 m at these distances), far below anything a beam resolves.
+const NEAR_SLACK_M: f64 = 1e-9;
+
+/// A distance from `(ox, oy)` below every ray entry into anything inside `disc` (negative from inside it):
+/// a beam whose range is already at most this cannot be shortened by what the disc holds.
+#[inline]
+fn nearest_return_m(disc: &Disc, ox: f64, oy: f64) -> f64 {
+    let (px, py) = (disc.x - ox, disc.y - oy);
+    (px * px + py * py).sqrt() - disc.r - NEAR_SLACK_M
 }
 
 /// Largest error of [`approx_atan2`], radians (measured bound 1.7e-6; the test checks this one).
@@ -596,6 +630,47 @@ mod tests {
             "{off} of {beams} beams differ from parry2d by > 5 mm (worst {worst} m)"
         );
         eprintln!("lidar vs parry2d: {off} of {beams} beams differ by > 5 mm; worst {worst} m");
+    }
+
+    #[test]
+    fn culling_and_occlusion_change_no_range_by_a_single_bit() {
+        // The reference tests every beam against every part, in the world's order, with no sector culling
+        // and no occlusion skip: the fast path must give exactly the same `f64` for every beam.
+        let mut lidar = Lidar::new(exact(), 0).unwrap();
+        let mut ranges = vec![0.0f32; lidar.beams()];
+        let mut rng = stream(3, Stream::Method);
+        let mut compared = 0usize;
+        for seed in 0..20 {
+            let mut world = World::generate(&WorldConfig::paper_train(), seed).unwrap();
+            for _ in 0..10 {
+                world.step(0.25, None);
+                let base = pose(
+                    rng.random_range(0.1..9.9),
+                    rng.random_range(0.1..9.9),
+                    rng.random_range(-PI..PI),
+                );
+                lidar.scan(&world, &base, &mut ranges);
+                let (ox, oy) = (base.translation.x, base.translation.y);
+                let (c, s) = (base.rotation.angle().cos(), base.rotation.angle().sin());
+                for (k, &(dx, dy)) in lidar.directions.iter().enumerate() {
+                    let (wx, wy) = (c * dx - s * dy, s * dx + c * dy);
+                    let mut reference = world.bounds().ray_exit(ox, oy, wx, wy);
+                    for part in world.obstacles().iter().flat_map(|o| o.placed()) {
+                        if let Some(t) = part.ray_entry(ox, oy, wx, wy, reference) {
+                            reference = t;
+                        }
+                    }
+                    assert_eq!(
+                        lidar.scratch[k].to_bits(),
+                        reference.to_bits(),
+                        "beam {k} of world {seed}: {} vs {reference}",
+                        lidar.scratch[k]
+                    );
+                    compared += 1;
+                }
+            }
+        }
+        assert_eq!(compared, 20 * 10 * 144);
     }
 
     #[test]
