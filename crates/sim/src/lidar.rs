@@ -395,6 +395,15 @@ mod tests {
     use parry2d::shape::Cuboid;
     use std::sync::Arc;
 
+    /// A pose anywhere inside the 10 m map, clear of the walls, heading anywhere.
+    fn random_pose(rng: &mut ChaCha8Rng) -> Pose {
+        pose(
+            rng.random_range(0.1..9.9),
+            rng.random_range(0.1..9.9),
+            rng.random_range(-PI..PI),
+        )
+    }
+
     fn exact() -> LidarConfig {
         LidarConfig {
             noise_std_m: 0.0,
@@ -504,11 +513,7 @@ mod tests {
         let mut rng = stream(1, Stream::Method);
         let mut hits = [0usize; 3];
         for _ in 0..500 {
-            let base = pose(
-                rng.random_range(0.1..9.9),
-                rng.random_range(0.1..9.9),
-                rng.random_range(-PI..PI),
-            );
+            let base = random_pose(&mut rng);
             let o = (base.translation.x, base.translation.y);
             if (o.0 - 3.0).hypot(o.1 - 7.0) < 0.8
                 || ((o.0 - 7.0).abs() < 1.0 && (o.1 - 3.0).abs() < 0.5)
@@ -597,11 +602,7 @@ mod tests {
             let mut world = World::generate(&WorldConfig::paper_train(), seed).unwrap();
             for _ in 0..20 {
                 world.step(0.25, None);
-                let base = pose(
-                    rng.random_range(0.1..9.9),
-                    rng.random_range(0.1..9.9),
-                    rng.random_range(-PI..PI),
-                );
+                let base = random_pose(&mut rng);
                 if world.footprint_collides(&footprint, &base) {
                     continue;
                 }
@@ -644,11 +645,7 @@ mod tests {
             let mut world = World::generate(&WorldConfig::paper_train(), seed).unwrap();
             for _ in 0..10 {
                 world.step(0.25, None);
-                let base = pose(
-                    rng.random_range(0.1..9.9),
-                    rng.random_range(0.1..9.9),
-                    rng.random_range(-PI..PI),
-                );
+                let base = random_pose(&mut rng);
                 lidar.scan(&world, &base, &mut ranges);
                 let (ox, oy) = (base.translation.x, base.translation.y);
                 let (c, s) = (base.rotation.angle().cos(), base.rotation.angle().sin());
