@@ -254,7 +254,7 @@ impl Lidar {
                 .map(|(i, o)| (nearest_return_m(&o.bound(), ox, oy), i)),
         );
         order.sort_unstable_by(|a, b| a.0.total_cmp(&b.0));
-        for &(_, index) in &order {
+        for &(near_obstacle, index) in &order {
             let obstacle = &world.obstacles()[index];
             let bound = obstacle.bound();
             let Some(sector) = self.sector(&bound, ox, oy, yaw, range_max) else {
@@ -262,6 +262,17 @@ impl Lidar {
             };
             let parts = obstacle.placed();
             let single = parts.len() == 1;
+            // Hidden behind nearer returns on every beam of its sector: nothing of it can be seen, and a
+            // compound's parts need not even have their sectors worked out.
+            if !single
+                && sector
+                    .clone()
+                    .into_iter()
+                    .flatten()
+                    .all(|beam| self.scratch[beam] <= near_obstacle)
+            {
+                continue;
+            }
             for part in parts {
                 // A single part's sector is the obstacle's; compound parts get their own, tighter one.
                 let part_bound = if single { bound } else { part.bound() };
