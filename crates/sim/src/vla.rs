@@ -617,6 +617,13 @@ impl VlaEmulator {
                     }
                     next
                 };
+                // Closed or already reached as cheaply: no push, whatever the cell is like (the tests
+                // below only cache what they learn), so skip them.
+                let candidate = g + step;
+                let known = self.state(next);
+                if known.closed || candidate >= known.g {
+                    continue;
+                }
                 let slot = |dx: i32, dy: i32| (3 * (dy + 1) + dx + 1) as usize;
                 if !self.passable_around(&mut around, slot(dx, dy), next, escaping, world) {
                     continue;
@@ -647,17 +654,14 @@ impl VlaEmulator {
                     UNREACHABLE => self.straight_units(next),
                     field => field,
                 };
-                let candidate = g + step;
                 let state = self.state(next);
-                if !state.closed && candidate < state.g {
-                    state.g = candidate;
-                    state.parent = cell;
-                    self.open.push(Reverse(open_key(
-                        candidate.saturating_add(h_next),
-                        candidate,
-                        next,
-                    )));
-                }
+                state.g = candidate;
+                state.parent = cell;
+                self.open.push(Reverse(open_key(
+                    candidate.saturating_add(h_next),
+                    candidate,
+                    next,
+                )));
             }
         }
         let mut cell = best;
