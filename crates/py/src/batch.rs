@@ -151,15 +151,15 @@ pub struct A2c2State {
 #[derive(Debug)]
 struct Shard {
     env: VecEnv,
-    worlds: Range<usize>,
     out: StepBuffers,
 }
 
 impl Shard {
+    /// Steps the world with its own `ACT_DIM` actions.
     fn step(&mut self, actions: &[f32]) {
         let out = &mut self.out;
         self.env.step(
-            &actions[self.worlds.start * ACT_DIM..self.worlds.end * ACT_DIM],
+            actions,
             &mut out.obs,
             &mut out.reward,
             &mut out.cost,
@@ -234,16 +234,14 @@ impl Batch {
         };
         let mut shards = Vec::with_capacity(num_envs);
         for world in 0..num_envs {
-            let worlds = world..world + 1;
-            let mut env =
-                VecEnv::new_worlds(loaded.clone(), worlds.clone()).map_err(|e| scenario_err(&e))?;
+            let mut env = VecEnv::new_worlds(loaded.clone(), world..world + 1)
+                .map_err(|e| scenario_err(&e))?;
             if a2c2 {
                 env.enable_a2c2();
             }
             shards.push(Shard {
                 env,
-                out: StepBuffers::zeroed(worlds.len()),
-                worlds,
+                out: StepBuffers::zeroed(1),
             });
         }
         let trained_radius_m = shards[0].env.trained_radius_m();
@@ -294,12 +292,13 @@ impl Batch {
         }
         let mut features = vec![0.0; self.num_envs * A2C2_DIM];
         let mut expert_subgoal = vec![0.0; self.num_envs * ACT_DIM];
-        for shard in &mut self.shards {
-            let w = &shard.worlds;
-            shard.env.a2c2(
-                &mut features[w.start * A2C2_DIM..w.end * A2C2_DIM],
-                &mut expert_subgoal[w.start * ACT_DIM..w.end * ACT_DIM],
-            );
+        for ((shard, features), expert) in self
+            .shards
+            .iter_mut()
+            .zip(features.chunks_exact_mut(A2C2_DIM))
+            .zip(expert_subgoal.chunks_exact_mut(ACT_DIM))
+        {
+            shard.env.a2c2(features, expert);
         }
         let base_subgoal = features
             .chunks_exact(A2C2_DIM)
@@ -315,9 +314,8 @@ impl Batch {
     /// Resets every world (world `i`'s episode seeds derive from `(seed, i)` whatever the thread count).
     pub fn reset(&mut self, seed: u64) -> Vec<f32> {
         let mut obs = vec![0.0; self.num_envs * OBS_DIM];
-        for shard in &mut self.shards {
-            let range = shard.worlds.start * OBS_DIM..shard.worlds.end * OBS_DIM;
-            shard.env.reset(seed, &mut obs[range]);
+        for (shard, obs) in self.shards.iter_mut().zip(obs.chunks_exact_mut(OBS_DIM)) {
+            shard.env.reset(seed, obs);
         }
         obs
     }
@@ -336,9 +334,14 @@ impl Batch {
             Some(pool) => pool.install(|| {
                 self.shards
                     .par_iter_mut()
-                    .for_each(|shard| shard.step(actions));
+                    .zip(actions.par_chunks_exact(ACT_DIM))
+                    .for_each(|(shard, actions)| shard.step(actions));
             }),
-            None => self.shards.iter_mut().for_each(|shard| shard.step(actions)),
+            None => self
+                .shards
+                .iter_mut()
+                .zip(actions.chunks_exact(ACT_DIM))
+                .for_each(|(shard, actions)| shard.step(actions)),
         }
         let mut all = StepBuffers::default();
         for shard in &self.shards {
