@@ -274,17 +274,17 @@ impl Lidar {
                 continue;
             }
             for part in parts {
-                // A single part's sector is the obstacle's; compound parts get their own, tighter one.
-                let part_bound = if single { bound } else { part.bound() };
-                let part_sector = if single {
-                    Some(sector.clone())
+                // A single part's sector and nearest return are the obstacle's; compound parts get their
+                // own, tighter ones.
+                let (ranges, near) = if single {
+                    (sector.clone(), near_obstacle)
                 } else {
-                    self.sector(&part_bound, ox, oy, yaw, range_max)
+                    let part_bound = part.bound();
+                    let Some(ranges) = self.sector(&part_bound, ox, oy, yaw, range_max) else {
+                        continue;
+                    };
+                    (ranges, nearest_return_m(&part_bound, ox, oy))
                 };
-                let Some(ranges) = part_sector else {
-                    continue;
-                };
-                let near = nearest_return_m(&part_bound, ox, oy);
                 let fan = part.rays_from(ox, oy, &mut self.slacks);
                 for beam in ranges.into_iter().flatten() {
                     if self.scratch[beam] <= near {

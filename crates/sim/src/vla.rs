@@ -14,8 +14,9 @@
 //! Planning must be cheap because it runs inside the training loop (≈ 46 k steps/s per core): a static
 //! cost-to-goal field (Dijkstra from the goal over the static grid) is computed once per episode, and each
 //! plan is a small A* from the robot with that field as its (exact-for-static) heuristic. Dynamic obstacles
-//! are checked lazily, per visited cell, instead of being rasterised. The search stops once it is `horizon_m` beyond the robot
-//! (receding horizon: the field stands in for the rest of the way) or at the goal.
+//! are checked lazily, per visited cell, instead of being rasterised. The search stops once it is
+//! `horizon_m` beyond the robot (receding horizon: the field stands in for the rest of the way) or at the
+//! goal.
 
 use std::cmp::Reverse;
 use std::collections::BinaryHeap;
@@ -654,7 +655,8 @@ impl VlaEmulator {
                     UNREACHABLE => self.straight_units(next),
                     field => field,
                 };
-                let state = self.state(next);
+                // Made current for this search by the check above.
+                let state = &mut self.cells[next as usize];
                 state.g = candidate;
                 state.parent = cell;
                 self.open.push(Reverse(open_key(
