@@ -5,6 +5,7 @@
 //! Collision Radius Inflation (paper §V-D) lets a policy trained for a small robot serve a bigger one.
 
 use crate::intent::{LOOKAHEAD_POINTS, Lookahead};
+use crate::math::Vector;
 use crate::scan::{LaserScan, Reading, ScanError};
 use std::f64::consts::{PI, TAU};
 
@@ -96,7 +97,8 @@ fn clear_bin(angle_rad: f64) -> Option<usize> {
 /// Min-pools a scan into 144 bins by heading in the base frame (DESIGN §4.3).
 ///
 /// Each return is placed at its base-frame point; its bin value is the point's distance from the base
-/// origin minus the inflation, clipped to `[0, r_max]`.
+/// origin minus the inflation, clipped to `[0, r_max]`. A caller that bins scan after scan of one laser keeps
+/// a [`LidarBinner`] instead, which gives the same bins without recomputing the beams' geometry.
 ///
 /// # Errors
 /// [`ScanError`] when the scan geometry is inconsistent; `out` is untouched.
@@ -105,48 +107,121 @@ pub fn lidar_bins(
     config: &ObservationConfig,
     out: &mut LidarBins,
 ) -> Result<(), ScanError> {
-    scan.validate()?;
-    // f64::INFINITY = "some beam saw nothing", NaN = "no valid beam yet".
-    let mut nearest = [f64::NAN; LIDAR_BINS];
-    let origin = scan.mount.translation.vector;
-    // With the laser at the base origin every return lies on its beam, so the beam's nominal angle gives
-    // the bin wherever it is clear of a bin edge ([`clear_bin`]) and `atan2` is only needed near one.
-    let centred = origin.x == 0.0 && origin.y == 0.0;
-    let start_rad = scan.mount.rotation.angle() + f64::from(scan.angle_min_rad);
-    let step_rad = f64::from(scan.angle_increment_rad);
-    for (i, (direction, reading)) in scan.beams_in_base().enumerate() {
-        let (distance, point, on_beam) = match reading {
-            Reading::Invalid => continue,
-            Reading::Nothing => (f64::INFINITY, direction, centred),
-            Reading::Hit(range) => {
-                let point = origin + direction * range;
-                (point.norm(), point, centred && range > 0.0)
-            }
-        };
-        let index = on_beam
-            .then(|| clear_bin(start_rad + step_rad * i as f64))
-            .flatten()
-            // atan2 is already in [-π, π].
-            .unwrap_or_else(|| bin_index(point.y.atan2(point.x)));
-        let bin = &mut nearest[index];
-        if bin.is_nan() || distance < *bin {
-            *bin = distance;
+    LidarBinner::default().bins(scan, config, out)
+}
+
+/// [`lidar_bins`] for a stream of scans: it keeps what depends only on the scan's geometry (each beam's
+/// base-frame direction and, away from bin edges, its bin) and recomputes it only when the geometry changes,
+/// so its bins are exactly those of [`lidar_bins`].
+#[derive(Debug, Clone, Default)]
+pub struct LidarBinner {
+    /// The geometry `beams` was computed for.
+    geometry: Option<BeamGeometry>,
+    beams: Vec<Beam>,
+}
+
+/// What a beam's direction and nominal bin depend on, compared bit for bit.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct BeamGeometry {
+    angle_min: u32,
+    angle_increment: u32,
+    beams: usize,
+    /// Mount translation x, y and rotation re, im.
+    mount: [u64; 4],
+}
+
+impl BeamGeometry {
+    fn of(scan: &LaserScan<'_>) -> Self {
+        let (t, r) = (scan.mount.translation.vector, scan.mount.rotation);
+        Self {
+            angle_min: scan.angle_min_rad.to_bits(),
+            angle_increment: scan.angle_increment_rad.to_bits(),
+            beams: scan.ranges.len(),
+            mount: [t.x.to_bits(), t.y.to_bits(), r.re.to_bits(), r.im.to_bits()],
         }
     }
-    let r_max = config.lidar_max_range_m;
-    let unobserved = match config.unobserved_bin {
-        UnobservedBin::MaxRange => r_max,
-        UnobservedBin::Zero => 0.0,
-    };
-    for (value, distance) in out.iter_mut().zip(nearest) {
-        let metres = if distance.is_nan() {
-            unobserved
-        } else {
-            (distance - config.inflation_m).clamp(0.0, r_max)
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Beam {
+    /// Unit direction in the base frame.
+    direction: Vector,
+    /// The bin of every return on this beam, when the laser sits at the base origin and the beam's nominal
+    /// angle is clear of a bin edge ([`clear_bin`]); otherwise `atan2` of the return decides.
+    bin: Option<usize>,
+}
+
+impl LidarBinner {
+    /// Min-pools `scan` into `out` exactly as [`lidar_bins`] does.
+    ///
+    /// # Errors
+    /// [`ScanError`] when the scan geometry is inconsistent; `out` and the kept geometry are untouched.
+    pub fn bins(
+        &mut self,
+        scan: &LaserScan<'_>,
+        config: &ObservationConfig,
+        out: &mut LidarBins,
+    ) -> Result<(), ScanError> {
+        scan.validate()?;
+        let geometry = BeamGeometry::of(scan);
+        if self.geometry != Some(geometry) {
+            self.learn(scan);
+            self.geometry = Some(geometry);
+        }
+        // f64::INFINITY = "some beam saw nothing", NaN = "no valid beam yet".
+        let mut nearest = [f64::NAN; LIDAR_BINS];
+        let origin = scan.mount.translation.vector;
+        for (&range, beam) in scan.ranges.iter().zip(&self.beams) {
+            let (distance, point, bin) = match scan.classify(range) {
+                Reading::Invalid => continue,
+                Reading::Nothing => (f64::INFINITY, beam.direction, beam.bin),
+                Reading::Hit(range) => {
+                    let point = origin + beam.direction * range;
+                    (point.norm(), point, beam.bin.filter(|_| range > 0.0))
+                }
+            };
+            // atan2 is already in [-π, π].
+            let index = bin.unwrap_or_else(|| bin_index(point.y.atan2(point.x)));
+            let bin = &mut nearest[index];
+            if bin.is_nan() || distance < *bin {
+                *bin = distance;
+            }
+        }
+        let r_max = config.lidar_max_range_m;
+        let unobserved = match config.unobserved_bin {
+            UnobservedBin::MaxRange => r_max,
+            UnobservedBin::Zero => 0.0,
         };
-        *value = metres as f32;
+        for (value, distance) in out.iter_mut().zip(nearest) {
+            let metres = if distance.is_nan() {
+                unobserved
+            } else {
+                (distance - config.inflation_m).clamp(0.0, r_max)
+            };
+            *value = metres as f32;
+        }
+        Ok(())
     }
-    Ok(())
+
+    /// Recomputes every beam of `scan`'s (validated) geometry.
+    fn learn(&mut self, scan: &LaserScan<'_>) {
+        let origin = scan.mount.translation.vector;
+        // With the laser at the base origin every return lies on its beam, so the beam's nominal angle gives
+        // the bin wherever it is clear of a bin edge and `atan2` is only needed near one.
+        let centred = origin.x == 0.0 && origin.y == 0.0;
+        let start_rad = scan.mount.rotation.angle() + f64::from(scan.angle_min_rad);
+        let step_rad = f64::from(scan.angle_increment_rad);
+        self.beams.clear();
+        self.beams
+            .extend(scan.beams_in_base().enumerate().map(|(i, (direction, _))| {
+                Beam {
+                    direction,
+                    bin: centred
+                        .then(|| clear_bin(start_rad + step_rad * i as f64))
+                        .flatten(),
+                }
+            }));
+    }
 }
 
 /// Assembles the 154-float observation from the look-ahead points and the bins.
@@ -270,6 +345,9 @@ mod tests {
             ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
         };
         let config = ObservationConfig::default();
+        // One binner for every case: its kept geometry changes from case to case, is reused within one, and
+        // must survive the refused scans in between.
+        let mut binner = LidarBinner::default();
         let mut checked = 0;
         for case in 0..400 {
             let beams = [144, 360, 1081, 7][case % 4];
@@ -312,15 +390,44 @@ mod tests {
                 mount: pose(x, y, yaw),
             };
             if scan.validate().is_err() {
+                let mut out = [f32::NAN; LIDAR_BINS];
+                assert!(binner.bins(&scan, &config, &mut out).is_err());
+                assert!(
+                    out.iter().all(|v| v.is_nan()),
+                    "case {case}: output touched"
+                );
                 continue;
             }
             let fast = bins_of(&scan, &config);
-            let reference = atan2_bins(&scan, &config);
             assert_eq!(
                 fast.map(f32::to_bits),
-                reference.map(f32::to_bits),
+                atan2_bins(&scan, &config).map(f32::to_bits),
                 "case {case}"
             );
+            // The same laser's next scan (other readings) through the kept geometry, this one again, then
+            // the laser turned and moved: each changes only what the binner must notice.
+            let reversed: Vec<f32> = ranges.iter().rev().copied().collect();
+            let next_scan = LaserScan {
+                ranges: &reversed,
+                ..scan
+            };
+            let turned = LaserScan {
+                mount: pose(x, y, yaw + 0.3),
+                ..scan
+            };
+            let moved = LaserScan {
+                mount: pose(x + 0.2, y, yaw + 0.3),
+                ..scan
+            };
+            for (variant, scan) in [&next_scan, &scan, &turned, &moved].into_iter().enumerate() {
+                let mut kept = [f32::NAN; LIDAR_BINS];
+                binner.bins(scan, &config, &mut kept).unwrap();
+                assert_eq!(
+                    kept.map(f32::to_bits),
+                    atan2_bins(scan, &config).map(f32::to_bits),
+                    "case {case}, variant {variant}"
+                );
+            }
             checked += 1;
         }
         assert!(checked > 300, "only {checked} valid scans");

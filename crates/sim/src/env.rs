@@ -16,7 +16,7 @@ use asyncshield_core::intent::{Intent, IntentConfig, Lookahead};
 use asyncshield_core::math::{Point, Pose};
 use asyncshield_core::metrics::{FlowSource, Outcome, cost, reward};
 use asyncshield_core::observation::{
-    LidarBins, OBS_LEN, Observation, ObservationConfig, lidar_bins, observation,
+    LidarBinner, LidarBins, OBS_LEN, Observation, ObservationConfig, observation,
 };
 use asyncshield_core::policy::Subgoal;
 use serde::Serialize;
@@ -137,6 +137,7 @@ pub struct Env {
     observation_config: ObservationConfig,
     trained_radius_m: f64,
     lookahead: Lookahead,
+    binner: LidarBinner,
     bins: LidarBins,
     previous_action: Subgoal,
     episode_return: f64,
@@ -165,6 +166,7 @@ impl Env {
             observation_config: ObservationConfig::default(),
             trained_radius_m,
             lookahead: NO_INTENT,
+            binner: LidarBinner::default(),
             bins: [0.0; 144],
             previous_action: Subgoal::default(),
             episode_return: 0.0,
@@ -329,7 +331,11 @@ impl Env {
         }
         let scan = self.episode.scan();
         // The simulated LiDAR's geometry is valid by construction (checked when it was built).
-        if lidar_bins(&scan, &self.observation_config, &mut self.bins).is_err() {
+        if self
+            .binner
+            .bins(&scan, &self.observation_config, &mut self.bins)
+            .is_err()
+        {
             self.bins = [0.0; 144];
         }
         observation(&self.lookahead, &self.bins)

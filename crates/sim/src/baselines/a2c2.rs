@@ -13,7 +13,7 @@ use std::path::Path;
 use std::sync::Arc;
 
 use asyncshield_core::math::Point;
-use asyncshield_core::observation::{LIDAR_BINS, LidarBins, ObservationConfig, lidar_bins};
+use asyncshield_core::observation::{LIDAR_BINS, LidarBinner, LidarBins, ObservationConfig};
 use asyncshield_core::policy::Subgoal;
 use tract_onnx::prelude::*;
 
@@ -178,6 +178,7 @@ pub struct A2c2 {
     name: &'static str,
     base: PathFollower,
     head: ResidualHead,
+    binner: LidarBinner,
     bins: LidarBins,
     ticks_per_chunk: u64,
     ticks_in_chunk: u64,
@@ -190,6 +191,7 @@ impl A2c2 {
             name,
             base: PathFollower::new(Anchoring::Arrival),
             head,
+            binner: LidarBinner::default(),
             bins: [0.0; LIDAR_BINS],
             ticks_per_chunk: 1,
             ticks_in_chunk: 0,
@@ -219,7 +221,9 @@ impl Method for A2c2 {
             dx_m: target.x,
             dy_m: target.y,
         };
-        lidar_bins(input.scan, &ObservationConfig::default(), &mut self.bins).ok()?;
+        self.binner
+            .bins(input.scan, &ObservationConfig::default(), &mut self.bins)
+            .ok()?;
         let features = a2c2_features(
             &self.bins,
             &input.odometry.twist,

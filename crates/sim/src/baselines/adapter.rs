@@ -15,7 +15,7 @@ use asyncshield_core::governor::GovernorConfig;
 use asyncshield_core::intent::IntentConfig;
 use asyncshield_core::math::Point;
 use asyncshield_core::observation::{
-    LIDAR_BINS, LidarBins, ObservationConfig, lidar_bins, observation,
+    LIDAR_BINS, LidarBinner, LidarBins, ObservationConfig, observation,
 };
 use asyncshield_core::policy::{LoadError, OnnxPolicy, Policy, Subgoal};
 
@@ -28,6 +28,7 @@ pub struct Adapter {
     follower: PathFollower,
     policy: OnnxPolicy,
     observation_config: ObservationConfig,
+    binner: LidarBinner,
     bins: LidarBins,
     with_governor: bool,
     governor: Option<GovernorConfig>,
@@ -58,6 +59,7 @@ impl Adapter {
             follower: PathFollower::new(anchoring),
             policy,
             observation_config,
+            binner: LidarBinner::default(),
             bins: [0.0; LIDAR_BINS],
             with_governor,
             governor: None,
@@ -89,7 +91,9 @@ impl Method for Adapter {
 
     fn tick(&mut self, input: &TickInput<'_>) -> Option<Subgoal> {
         let lookahead = self.follower.update(input.odometry, input.arrivals)?;
-        lidar_bins(input.scan, &self.observation_config, &mut self.bins).ok()?;
+        self.binner
+            .bins(input.scan, &self.observation_config, &mut self.bins)
+            .ok()?;
         self.policy
             .subgoal(&observation(&lookahead, &self.bins))
             .ok()
@@ -111,6 +115,7 @@ mod tests {
     use crate::vla::WaypointPacket;
     use asyncshield_core::controller::{Chassis, Twist};
     use asyncshield_core::math::{Pose, pose};
+    use asyncshield_core::observation::lidar_bins;
     use asyncshield_core::policy::fixtures::TINY_MLP_PATH;
     use asyncshield_core::scan::LaserScan;
     use asyncshield_core::stamp::Stamp;
