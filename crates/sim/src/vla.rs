@@ -19,7 +19,7 @@
 //! goal.
 
 use std::cmp::Reverse;
-use std::collections::BinaryHeap;
+use std::collections::{BinaryHeap, VecDeque};
 
 use asyncshield_core::math::{Point, Pose};
 use asyncshield_core::stamp::Stamp;
@@ -269,6 +269,11 @@ fn open_entry(key: u128) -> (u32, u32, u32) {
     )
 }
 
+/// A static-field queue entry: cost to the goal, then cell, so that entries compare by cost first.
+fn field_entry(cost: u32, cell: u32) -> u64 {
+    (u64::from(cost) << 32) | u64::from(cell)
+}
+
 /// The emulator of one episode. Reuse it across episodes with [`VlaEmulator::reset`]; it keeps its buffers.
 #[derive(Debug, Clone)]
 pub struct VlaEmulator {
@@ -292,6 +297,8 @@ pub struct VlaEmulator {
     generation: u32,
     /// Open list of [`open_key`]s.
     open: BinaryHeap<Reverse<u128>>,
+    /// The static field's queue: [`field_entry`]s reached by a straight step, then by a diagonal one.
+    field_queues: [VecDeque<u64>; 2],
     nearby: Vec<Nearby>,
     cell_path: Vec<u32>,
     raw: Vec<Point>,
@@ -327,6 +334,7 @@ impl VlaEmulator {
             cells: Vec::new(),
             generation: 0,
             open: BinaryHeap::new(),
+            field_queues: Default::default(),
             nearby: Vec::new(),
             cell_path: Vec::new(),
             raw: Vec::new(),
@@ -492,6 +500,11 @@ impl VlaEmulator {
     }
 
     /// Dijkstra from the goal over the free static cells (no corner cutting), into `self.field`.
+    ///
+    /// Steps cost one of two amounts, so the queue is two FIFOs, one per step cost: Dijkstra settles cells
+    /// in non-decreasing cost, hence each FIFO receives its keys (settled cost + its step) in order, and the
+    /// smaller of the two heads is the minimum a heap would pop. Costs to the goal are unique whatever the
+    /// order among ties, so the field is the heap's to the bit.
     fn compute_field(&mut self) {
         let n = self.flags.len();
         self.field.clear();
@@ -499,11 +512,19 @@ impl VlaEmulator {
         let Some(goal) = self.cell_of(&self.goal) else {
             return;
         };
-        self.open.clear();
+        let [mut straight, mut diagonal] = std::mem::take(&mut self.field_queues);
+        straight.clear();
+        diagonal.clear();
         self.field[goal as usize] = 0;
-        self.open.push(Reverse(open_key(0, 0, goal)));
-        while let Some(Reverse(key)) = self.open.pop() {
-            let (cost, _, cell) = open_entry(key);
+        straight.push_back(field_entry(0, goal));
+        loop {
+            let entry = match (straight.front(), diagonal.front()) {
+                (Some(&s), Some(&d)) if d < s => diagonal.pop_front(),
+                (Some(_), _) => straight.pop_front(),
+                (None, _) => diagonal.pop_front(),
+            };
+            let Some(entry) = entry else { break };
+            let (cost, cell) = ((entry >> 32) as u32, entry as u32);
             if cost > self.field[cell as usize] {
                 continue;
             }
@@ -525,10 +546,16 @@ impl VlaEmulator {
                 let candidate = cost + step;
                 if candidate < self.field[next as usize] {
                     self.field[next as usize] = candidate;
-                    self.open.push(Reverse(open_key(candidate, 0, next)));
+                    let queue = if step == STRAIGHT {
+                        &mut straight
+                    } else {
+                        &mut diagonal
+                    };
+                    queue.push_back(field_entry(candidate, next));
                 }
             }
         }
+        self.field_queues = [straight, diagonal];
     }
 
     /// A* from `start_cell` with the static field as heuristic; fills `self.cell_path` (start first) and
