@@ -11,7 +11,7 @@
 //! The camera sees the true world, so planning uses the ground-truth pose; odometry drift enters only on the
 //! robot side, through re-projection with odometry poses (as on the real robot).
 //!
-//! Planning must be cheap because it runs inside the training loop (≈ 46 k steps/s per core): a static
+//! Planning must be cheap because it runs inside the training loop (≈ 50 k steps/s per core): a static
 //! cost-to-goal field (Dijkstra from the goal over the static grid) is computed once per episode, and each
 //! plan is a small A* from the robot with that field as its (exact-for-static) heuristic. Dynamic obstacles
 //! are checked lazily, per visited cell, instead of being rasterised. The search stops once it is
