@@ -202,13 +202,47 @@ const NEIGHBOURS: [(i32, i32, u32); 8] = [
     (-1, -1, DIAGONAL),
 ];
 
-/// Per-cell search state, valid when `generation` matches the current search.
+/// A cell's search state in one word, so that the per-world planner state stays small enough for the
+/// caches of a machine stepping many worlds: the cost `g` reached so far (bits 0–31), closed (bit 32), the
+/// step it was reached by (bits 33–36: an index into [`NEIGHBOURS`], or [`START`] for the start cell) and the
+/// search it belongs to (bits 37–63). A word of an older search reads as open and unreached, so nothing is
+/// reset between searches.
 #[derive(Debug, Clone, Copy, Default)]
-struct CellState {
-    generation: u32,
-    g: u32,
-    parent: u32,
-    closed: bool,
+struct CellState(u64);
+
+const CLOSED_BIT: u64 = 1 << 32;
+const STEP_SHIFT: u32 = 33;
+const GENERATION_SHIFT: u32 = 37;
+/// The step code of the start cell, which has no parent.
+const START: u64 = 8;
+/// Searches are numbered from 1 below this; 0 marks a word never written.
+const GENERATIONS: u32 = 1 << (64 - GENERATION_SHIFT);
+
+impl CellState {
+    /// Reached in search `generation` at cost `g` by step `step` (or [`START`]).
+    fn reached(generation: u32, g: u32, step: u64) -> Self {
+        Self((u64::from(generation) << GENERATION_SHIFT) | (step << STEP_SHIFT) | u64::from(g))
+    }
+
+    /// `(closed, g)` in search `generation`; a cell it has not reached is open with `g = u32::MAX`.
+    #[inline]
+    fn read(self, generation: u32) -> (bool, u32) {
+        if (self.0 >> GENERATION_SHIFT) as u32 == generation {
+            (self.0 & CLOSED_BIT != 0, self.0 as u32)
+        } else {
+            (false, u32::MAX)
+        }
+    }
+
+    fn close(&mut self) {
+        self.0 |= CLOSED_BIT;
+    }
+
+    /// The step this cell was reached by, as `(dx, dy)`, or `None` for the start.
+    fn step(self) -> Option<(i32, i32)> {
+        let code = ((self.0 >> STEP_SHIFT) & 0xf) as usize;
+        NEIGHBOURS.get(code).map(|&(dx, dy, _)| (dx, dy))
+    }
 }
 
 /// Bits of [`VlaEmulator::flags`]. The static bit holds for the episode; the others are what one plan has
@@ -561,11 +595,12 @@ impl VlaEmulator {
     /// A* from `start_cell` with the static field as heuristic; fills `self.cell_path` (start first) and
     /// returns whether it reached the horizon or the goal.
     fn search(&mut self, start_cell: u32, start: &Point, world: &World) -> bool {
-        self.generation = self.generation.wrapping_add(1);
-        if self.generation == 0 {
+        self.generation += 1;
+        if self.generation == GENERATIONS {
             self.cells.fill(CellState::default());
             self.generation = 1;
         }
+        let generation = self.generation;
         for &cell in &self.touched {
             self.flags[cell as usize] &= STATIC_BLOCKED;
         }
@@ -576,9 +611,7 @@ impl VlaEmulator {
             ((self.config.horizon_m * 1.25 / self.resolution_m) * STRAIGHT as f64) as u32;
         let goal_cell = self.cell_of(&self.goal);
         let start_escaping = self.blocked(start_cell, world);
-        let start_state = self.state(start_cell);
-        start_state.g = 0;
-        start_state.parent = start_cell;
+        self.cells[start_cell as usize] = CellState::reached(generation, 0, START);
         self.open.push(Reverse(open_key(
             self.field[start_cell as usize],
             0,
@@ -602,11 +635,11 @@ impl VlaEmulator {
         let mut complete = false;
         while let Some(Reverse(key)) = self.open.pop() {
             let (_, g, cell) = open_entry(key);
-            let state = self.state(cell);
-            if state.closed || g > state.g {
+            let (closed, reached) = self.cells[cell as usize].read(generation);
+            if closed || g > reached {
                 continue;
             }
-            state.closed = true;
+            self.cells[cell as usize].close();
             let h = self.field[cell as usize];
             if h < best_h {
                 (best, best_h) = (cell, h);
@@ -631,7 +664,7 @@ impl VlaEmulator {
             // Passability of the 3 × 3 block around `cell` (index `3·(dy+1) + dx+1`), asked at most once
             // each: 0 not asked yet, 1 passable, 2 not.
             let mut around = [0u8; 9];
-            for (dx, dy, step) in NEIGHBOURS {
+            for (code, (dx, dy, step)) in (0u64..).zip(NEIGHBOURS) {
                 let (dx64, dy64) = (i64::from(dx), i64::from(dy));
                 let next = if interior {
                     (i64::from(cell) + dy64 * width + dx64) as u32
@@ -648,8 +681,8 @@ impl VlaEmulator {
                 // Closed or already reached as cheaply: no push, whatever the cell is like (the tests
                 // below only cache what they learn), so skip them.
                 let candidate = g + step;
-                let known = self.state(next);
-                if known.closed || candidate >= known.g {
+                let (closed, reached) = self.cells[next as usize].read(generation);
+                if closed || candidate >= reached {
                     continue;
                 }
                 let slot = |dx: i32, dy: i32| (3 * (dy + 1) + dx + 1) as usize;
@@ -682,10 +715,7 @@ impl VlaEmulator {
                     UNREACHABLE => self.straight_units(next),
                     field => field,
                 };
-                // Made current for this search by the check above.
-                let state = &mut self.cells[next as usize];
-                state.g = candidate;
-                state.parent = cell;
+                self.cells[next as usize] = CellState::reached(generation, candidate, code);
                 self.open.push(Reverse(open_key(
                     candidate.saturating_add(h_next),
                     candidate,
@@ -696,11 +726,11 @@ impl VlaEmulator {
         let mut cell = best;
         loop {
             self.cell_path.push(cell);
-            let parent = self.cells[cell as usize].parent;
-            if cell == start_cell || parent == cell {
+            // Only the start has no step to undo.
+            let Some((dx, dy)) = self.cells[cell as usize].step() else {
                 break;
-            }
-            cell = parent;
+            };
+            cell = (i64::from(cell) - i64::from(dy) * width - i64::from(dx)) as u32;
         }
         self.cell_path.reverse();
         complete
@@ -871,10 +901,6 @@ impl VlaEmulator {
         hit
     }
 
-    fn state(&mut self, cell: u32) -> &mut CellState {
-        state_of(&mut self.cells, self.generation, cell)
-    }
-
     /// Straight-line distance from `cell` to the goal in step units.
     fn straight_units(&self, cell: u32) -> u32 {
         ((self.centre(cell) - self.goal).norm() / self.resolution_m * STRAIGHT as f64) as u32
@@ -910,20 +936,6 @@ impl VlaEmulator {
             (y as f64 + 0.5) * self.resolution_m,
         )
     }
-}
-
-/// The search state of `cell`, reset lazily when it belongs to an older search.
-fn state_of(cells: &mut [CellState], generation: u32, cell: u32) -> &mut CellState {
-    let state = &mut cells[cell as usize];
-    if state.generation != generation {
-        *state = CellState {
-            generation,
-            g: u32::MAX,
-            parent: cell,
-            closed: false,
-        };
-    }
-    state
 }
 
 #[cfg(test)]
