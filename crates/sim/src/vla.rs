@@ -202,8 +202,8 @@ const NEIGHBOURS: [(i32, i32, u32); 8] = [
     (-1, -1, DIAGONAL),
 ];
 
-/// A cell's search state in one word, so that the per-world planner state stays small enough for the
-/// caches of a machine stepping many worlds: the cost `g` reached so far (bits 0–31), closed (bit 32), the
+/// A cell's search state in one word, half the memory of a struct with a parent index (a trainer steps many
+/// worlds in turn, each with its own grid): the cost `g` reached so far (bits 0–31), closed (bit 32), the
 /// step it was reached by (bits 33–36: an index into [`NEIGHBOURS`], or [`START`] for the start cell) and the
 /// search it belongs to (bits 37–63). A word of an older search reads as open and unreached, so nothing is
 /// reset between searches.
