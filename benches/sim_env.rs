@@ -18,7 +18,7 @@
 
 mod on_cpu;
 
-use asyncshield::sim::env::{OBSERVATION_LEN, VecEnv};
+use asyncshield::sim::env::{OBSERVATION_LEN, VecEnv, VecStepBuffers};
 use asyncshield::sim::method::PURE_PURSUIT_LOOKAHEAD_INDEX;
 use asyncshield::sim::scenario::Scenario;
 use criterion::measurement::Measurement;
@@ -53,35 +53,19 @@ fn vec_env_step<M: Measurement>(c: &mut Criterion<M>, prefix: &str) {
     group.throughput(Throughput::Elements(WORLDS as u64));
     for (name, scenario) in scenarios() {
         let mut env = VecEnv::new(scenario, WORLDS).expect("16 worlds");
-        let mut obs = vec![0.0f32; WORLDS * OBSERVATION_LEN];
-        let mut final_obs = obs.clone();
-        let (mut reward, mut cost, mut clearance) = (
-            vec![0.0f32; WORLDS],
-            vec![0.0f32; WORLDS],
-            vec![0.0f32; WORLDS],
-        );
-        let (mut terminated, mut truncated) = (vec![false; WORLDS], vec![false; WORLDS]);
+        let mut out = VecStepBuffers::zeroed(WORLDS);
         let mut actions = vec![0.0f32; 2 * WORLDS];
-        env.reset(0, &mut obs);
+        env.reset(0, &mut out.obs);
         group.bench_function(format!("step_16_worlds_with_autoreset/{name}"), |b| {
             b.iter(|| {
                 for (action, world_obs) in actions
                     .chunks_exact_mut(2)
-                    .zip(obs.chunks_exact(OBSERVATION_LEN))
+                    .zip(out.obs.chunks_exact(OBSERVATION_LEN))
                 {
                     action.copy_from_slice(&world_obs[PURSUIT_X..PURSUIT_X + 2]);
                 }
-                env.step(
-                    &actions,
-                    &mut obs,
-                    &mut reward,
-                    &mut cost,
-                    &mut terminated,
-                    &mut truncated,
-                    &mut final_obs,
-                    &mut clearance,
-                );
-                black_box(reward[0])
+                env.step(&actions, &mut out);
+                black_box(out.reward[0])
             })
         });
     }

@@ -17,7 +17,7 @@ use asyncshield_core::policy::{
     META_LIDAR_BINS, META_LIDAR_MAX_RANGE_M, META_OBS_VERSION, META_SUBGOAL_MAX_M,
     META_TRAINED_RADIUS_M, META_WAYPOINT_SPACING_M, META_WAYPOINTS,
 };
-use asyncshield_sim::env::{A2C2_DIM, VecEnv};
+use asyncshield_sim::env::{A2C2_DIM, VecEnv, VecStepBuffers};
 use asyncshield_sim::scenario::Scenario;
 
 /// Observation length.
@@ -51,20 +51,9 @@ pub enum BatchError {
 /// Everything one step returns, for all worlds in order (`N` values each, `N·154` for observations).
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct StepBuffers {
-    /// Observations after the step (the next episode's first where one ended).
-    pub obs: Vec<f32>,
-    /// Paper Eq. 2.
-    pub reward: Vec<f32>,
-    /// Paper Eq. 5.
-    pub cost: Vec<f32>,
-    /// Success or collision.
-    pub terminated: Vec<bool>,
-    /// Time-out.
-    pub truncated: Vec<bool>,
-    /// Last observation of each world's current or just-ended episode.
-    pub final_obs: Vec<f32>,
-    /// LiDAR clearance `d_min` the cost used, m.
-    pub clearance_m: Vec<f32>,
+    /// What the simulator's `VecEnv::step` writes: observations, reward, cost, terminated, truncated, final
+    /// observations, clearance.
+    pub sim: VecStepBuffers,
     /// An episode ended in this step.
     pub episode_done: Vec<bool>,
     /// The ended episode reached its goal.
@@ -82,13 +71,7 @@ pub struct StepBuffers {
 impl StepBuffers {
     fn zeroed(n: usize) -> Self {
         Self {
-            obs: vec![0.0; n * OBS_DIM],
-            reward: vec![0.0; n],
-            cost: vec![0.0; n],
-            terminated: vec![false; n],
-            truncated: vec![false; n],
-            final_obs: vec![0.0; n * OBS_DIM],
-            clearance_m: vec![0.0; n],
+            sim: VecStepBuffers::zeroed(n),
             episode_done: vec![false; n],
             success: vec![false; n],
             collision: vec![false; n],
@@ -99,13 +82,14 @@ impl StepBuffers {
     }
 
     fn append(&mut self, other: &Self) {
-        self.obs.extend_from_slice(&other.obs);
-        self.reward.extend_from_slice(&other.reward);
-        self.cost.extend_from_slice(&other.cost);
-        self.terminated.extend_from_slice(&other.terminated);
-        self.truncated.extend_from_slice(&other.truncated);
-        self.final_obs.extend_from_slice(&other.final_obs);
-        self.clearance_m.extend_from_slice(&other.clearance_m);
+        let (sim, other_sim) = (&mut self.sim, &other.sim);
+        sim.obs.extend_from_slice(&other_sim.obs);
+        sim.reward.extend_from_slice(&other_sim.reward);
+        sim.cost.extend_from_slice(&other_sim.cost);
+        sim.terminated.extend_from_slice(&other_sim.terminated);
+        sim.truncated.extend_from_slice(&other_sim.truncated);
+        sim.final_obs.extend_from_slice(&other_sim.final_obs);
+        sim.clearance_m.extend_from_slice(&other_sim.clearance_m);
         self.episode_done.extend_from_slice(&other.episode_done);
         self.success.extend_from_slice(&other.success);
         self.collision.extend_from_slice(&other.collision);
@@ -158,16 +142,7 @@ impl Shard {
     /// Steps the world with its own `ACT_DIM` actions.
     fn step(&mut self, actions: &[f32]) {
         let out = &mut self.out;
-        self.env.step(
-            actions,
-            &mut out.obs,
-            &mut out.reward,
-            &mut out.cost,
-            &mut out.terminated,
-            &mut out.truncated,
-            &mut out.final_obs,
-            &mut out.clearance_m,
-        );
+        self.env.step(actions, &mut out.sim);
         for (i, outcome) in self.env.last_outcomes().iter().enumerate() {
             out.episode_done[i] = outcome.is_some();
             let (success, collision, ret, cost, steps) =
@@ -378,17 +353,17 @@ mod tests {
     #[test]
     fn outputs_have_one_value_per_world() {
         let out = rollout(2, 3, 1).remove(0);
-        assert_eq!(out.obs.len(), 4 * OBS_DIM);
-        assert_eq!(out.final_obs.len(), 4 * OBS_DIM);
+        assert_eq!(out.sim.obs.len(), 4 * OBS_DIM);
+        assert_eq!(out.sim.final_obs.len(), 4 * OBS_DIM);
         for len in [
-            out.reward.len(),
-            out.cost.len(),
-            out.clearance_m.len(),
+            out.sim.reward.len(),
+            out.sim.cost.len(),
+            out.sim.clearance_m.len(),
             out.episode_length.len(),
         ] {
             assert_eq!(len, 4);
         }
-        assert!(out.obs.iter().all(|v| v.is_finite()));
+        assert!(out.sim.obs.iter().all(|v| v.is_finite()));
     }
 
     #[test]

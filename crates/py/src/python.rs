@@ -120,9 +120,9 @@ impl PyVecEnv {
         let info = PyDict::new(py);
         info.set_item(
             "final_obs",
-            to_2d(py, out.final_obs, crate::batch::OBS_DIM)?,
+            to_2d(py, out.sim.final_obs, crate::batch::OBS_DIM)?,
         )?;
-        info.set_item("clearance_m", out.clearance_m.into_pyarray(py))?;
+        info.set_item("clearance_m", out.sim.clearance_m.into_pyarray(py))?;
         info.set_item("episode_done", out.episode_done.into_pyarray(py))?;
         info.set_item("success", out.success.into_pyarray(py))?;
         info.set_item("collision", out.collision.into_pyarray(py))?;
@@ -130,11 +130,11 @@ impl PyVecEnv {
         info.set_item("episode_cost", out.episode_cost.into_pyarray(py))?;
         info.set_item("episode_length", out.episode_length.into_pyarray(py))?;
         let result = (
-            to_2d(py, out.obs, crate::batch::OBS_DIM)?,
-            out.reward.into_pyarray(py),
-            out.cost.into_pyarray(py),
-            out.terminated.into_pyarray(py),
-            out.truncated.into_pyarray(py),
+            to_2d(py, out.sim.obs, crate::batch::OBS_DIM)?,
+            out.sim.reward.into_pyarray(py),
+            out.sim.cost.into_pyarray(py),
+            out.sim.terminated.into_pyarray(py),
+            out.sim.truncated.into_pyarray(py),
             info,
         );
         Ok(result.into_pyobject(py)?.into_any())

@@ -373,7 +373,42 @@ pub fn vec_episode_seed(seed: u64, world: usize, episode: u64) -> u64 {
     mix(mix(mix(seed) ^ world as u64) ^ episode)
 }
 
-/// N independent worlds of one scenario, stepped together into caller-provided slices.
+/// What [`VecEnv::step`] writes for its `n` worlds, in world order: `n·154` floats for the observations, `n`
+/// values for everything else. Allocate once with [`Self::zeroed`] and reuse it step after step.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct VecStepBuffers {
+    /// Observations after the step (the next episode's first where one ended).
+    pub obs: Vec<f32>,
+    /// Paper Eq. 2.
+    pub reward: Vec<f32>,
+    /// Paper Eq. 5.
+    pub cost: Vec<f32>,
+    /// Success or collision.
+    pub terminated: Vec<bool>,
+    /// Time-out.
+    pub truncated: Vec<bool>,
+    /// Last observation of each world's current or just-ended episode.
+    pub final_obs: Vec<f32>,
+    /// LiDAR clearance `d_min` the cost used, m.
+    pub clearance_m: Vec<f32>,
+}
+
+impl VecStepBuffers {
+    /// Buffers for `n` worlds, all zero.
+    pub fn zeroed(n: usize) -> Self {
+        Self {
+            obs: vec![0.0; n * OBS_LEN],
+            reward: vec![0.0; n],
+            cost: vec![0.0; n],
+            terminated: vec![false; n],
+            truncated: vec![false; n],
+            final_obs: vec![0.0; n * OBS_LEN],
+            clearance_m: vec![0.0; n],
+        }
+    }
+}
+
+/// N independent worlds of one scenario, stepped together into caller-provided buffers.
 #[derive(Debug)]
 pub struct VecEnv {
     scenario: Scenario,
@@ -480,25 +515,22 @@ impl VecEnv {
         }
     }
 
-    /// Steps every world with its action (`n·2` floats: `dx, dy` in metres). Where an episode ends, its last
-    /// observation goes to `final_obs` and `obs` already holds the first observation of the world's next
-    /// episode (same-step autoreset); elsewhere `final_obs` equals `obs`. `clearance_m` is the LiDAR `d_min`
-    /// the cost used.
+    /// Steps every world with its action (`n·2` floats: `dx, dy` in metres) into `out`. Where an episode
+    /// ends, its last observation goes to `out.final_obs` and `out.obs` already holds the first observation of
+    /// the world's next episode (same-step autoreset); elsewhere `final_obs` equals `obs`.
     ///
     /// # Panics
-    /// When a slice length does not match `n` (`n·154` for observations, `n·2` for actions).
-    #[allow(clippy::too_many_arguments)]
-    pub fn step(
-        &mut self,
-        actions: &[f32],
-        obs: &mut [f32],
-        reward: &mut [f32],
-        cost: &mut [f32],
-        terminated: &mut [bool],
-        truncated: &mut [bool],
-        final_obs: &mut [f32],
-        clearance_m: &mut [f32],
-    ) {
+    /// When a buffer length does not match `n` (`n·154` for observations, `n·2` for actions).
+    pub fn step(&mut self, actions: &[f32], out: &mut VecStepBuffers) {
+        let VecStepBuffers {
+            obs,
+            reward,
+            cost,
+            terminated,
+            truncated,
+            final_obs,
+            clearance_m,
+        } = out;
         let n = self.envs.len();
         assert_eq!(actions.len(), 2 * n, "actions must hold n·2 floats");
         assert!(
@@ -629,27 +661,22 @@ mod tests {
         let n = 3;
         let mut big = VecEnv::new(scenario(), n).unwrap();
         let mut shard = VecEnv::new_worlds(scenario(), 1..3).unwrap();
-        let (mut obs, mut shard_obs) = (vec![0.0; n * 154], vec![0.0; 2 * 154]);
-        big.reset(9, &mut obs);
+        let (mut out, mut shard_obs) = (VecStepBuffers::zeroed(n), vec![0.0; 2 * 154]);
+        big.reset(9, &mut out.obs);
         shard.reset(9, &mut shard_obs);
-        assert_eq!(&obs[154..], &shard_obs[..]);
-        let (mut reward, mut cost, mut clearance) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
-        let (mut terminated, mut truncated, mut final_obs) =
-            (vec![false; n], vec![false; n], vec![0.0; n * 154]);
+        assert_eq!(&out.obs[154..], &shard_obs[..]);
         let mut ended = 0;
         for _ in 0..1200 {
             // Drive every world into something: full speed straight ahead.
             let actions = [1.0, 0.0].repeat(n);
-            big.step(
-                &actions,
-                &mut obs,
-                &mut reward,
-                &mut cost,
-                &mut terminated,
-                &mut truncated,
-                &mut final_obs,
-                &mut clearance,
-            );
+            big.step(&actions, &mut out);
+            let VecStepBuffers {
+                obs,
+                terminated,
+                truncated,
+                final_obs,
+                ..
+            } = &out;
             for i in 0..n {
                 let done = terminated[i] || truncated[i];
                 assert_eq!(done, big.last_outcomes()[i].is_some());
