@@ -16,7 +16,7 @@ use asyncshield_core::controller::{Command, Controller};
 use asyncshield_core::governor::govern;
 use asyncshield_core::intent::{IntentConfig, IntentTracker, PacketRejected};
 use asyncshield_core::math::{Point, Pose, pose, yaw_from_quaternion};
-use asyncshield_core::observation::{LidarBins, ObservationConfig, lidar_bins, observation};
+use asyncshield_core::observation::{LidarBinner, LidarBins, ObservationConfig, observation};
 use asyncshield_core::policy::{ModelMetadata, OnnxPolicy, Policy, Subgoal};
 use asyncshield_core::pose_buffer::{
     InsertError, InsertOutcome, LookupError, PoseBuffer, PoseBufferConfig,
@@ -121,6 +121,8 @@ pub struct Pipeline {
     tracker: IntentTracker,
     observation: ObservationConfig,
     mount: Pose,
+    /// Keeps the laser's beam geometry between scans.
+    binner: LidarBinner,
     odom: Option<OdomSample>,
     scan: Option<ScanSample>,
     spare_points: Vec<Point>,
@@ -190,6 +192,7 @@ impl Pipeline {
             tracker: IntentTracker::new(intent),
             observation,
             mount: pose(config.laser.x_m, config.laser.y_m, config.laser.yaw_rad),
+            binner: LidarBinner::default(),
             odom: None,
             scan: None,
             spare_points: Vec::new(),
@@ -293,7 +296,9 @@ impl Pipeline {
         let mut bins = [0.0; asyncshield_core::observation::LIDAR_BINS];
         // Built aside so a bad scan leaves the previous one in force.
         let mut points = std::mem::take(&mut self.spare_points);
-        let result = lidar_bins(&view, &self.observation, &mut bins)
+        let result = self
+            .binner
+            .bins(&view, &self.observation, &mut bins)
             .and_then(|()| view.hit_points_in_base(&mut points));
         if let Err(e) = result {
             self.spare_points = points;
