@@ -1,7 +1,7 @@
 //! Python bindings of the AsyncShield simulator (module `asyncshield_env`, built with maturin).
 //!
 //! The trainer needs millions of simulator steps, so the batching lives on the Rust side: [`batch`] steps
-//! `N` worlds of the simulator's `VecEnv` per call, split over OS threads, into owned buffers; the
+//! `N` worlds of the simulator's `VecEnv` per call on a persistent thread pool, into owned buffers; the
 //! `python` feature (turned on by maturin, off in plain cargo builds so tests never link libpython) wraps it
 //! as `asyncshield_env.VecEnv` with numpy arrays in and out.
 // pyo3's macros expand to unsafe FFI glue; nothing else in this crate is unsafe.
