@@ -125,6 +125,12 @@ impl<T> Link<T> {
 
     /// Sends `msg` at `now_ns` and returns its fate.
     pub fn send(&mut self, now_ns: i64, msg: T) -> SendDecision {
+        self.send_with(now_ns, || msg)
+    }
+
+    /// [`Link::send`] for a message that is costly to make: `make` runs only when the message is delivered
+    /// (a fate never depends on the message, so it is the same decision, drawn from the same numbers).
+    pub fn send_with(&mut self, now_ns: i64, make: impl FnOnce() -> T) -> SendDecision {
         let draw = self.next_delay_draw();
         let delay_ns = s_to_ns(self.model.delay.quantile(draw));
         let randomly_lost = self.loss.next_is_lost();
@@ -139,7 +145,7 @@ impl<T> Link<T> {
             self.in_flight.push(InFlight {
                 arrival_ns,
                 seq: self.next_seq,
-                msg,
+                msg: make(),
             });
             SendDecision::Delivered { arrival_ns }
         };

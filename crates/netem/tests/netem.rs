@@ -387,6 +387,49 @@ mod ordering {
     }
 
     #[test]
+    fn send_with_makes_only_delivered_messages_and_decides_like_send() {
+        // A lossy, blacked-out, capped link, so every fate occurs.
+        let train = Profile::preset("train").unwrap();
+        let (mut plain, mut lazy) = (
+            Link::new(&train, 8).with_queue_limit(4).with_trace(),
+            Link::new(&train, 8).with_queue_limit(4).with_trace(),
+        );
+        let mut made = Vec::new();
+        let (mut delivered_plain, mut delivered_lazy) = (Vec::new(), Vec::new());
+        for i in 0..20_000 {
+            let now_ns = i * 100 * MS;
+            let decision = lazy.send_with(now_ns, || {
+                made.push(i);
+                i
+            });
+            assert_eq!(plain.send(now_ns, i), decision, "message {i}");
+            assert_eq!(
+                made.last() == Some(&i),
+                matches!(decision, SendDecision::Delivered { .. }),
+                "message {i} made exactly when delivered"
+            );
+            delivered_plain.extend(plain.deliver(now_ns));
+            delivered_lazy.extend(lazy.deliver(now_ns));
+        }
+        assert_eq!(plain.trace(), lazy.trace());
+        assert_eq!(delivered_plain, delivered_lazy);
+        let stats = lazy.stats();
+        assert!(
+            stats.dropped_by_loss > 0
+                && stats.dropped_by_blackout > 0
+                && stats.dropped_by_overflow > 0,
+            "every fate exercised: {stats:?}"
+        );
+        assert_eq!(
+            made.len() as u64,
+            stats.sent
+                - stats.dropped_by_loss
+                - stats.dropped_by_blackout
+                - stats.dropped_by_overflow
+        );
+    }
+
+    #[test]
     fn a_full_queue_drops_new_messages() {
         let mut link = Link::new(&Profile::preset("ideal").unwrap(), 34).with_queue_limit(3);
         let decisions: Vec<_> = (0..5).map(|i| link.send(i, i)).collect();

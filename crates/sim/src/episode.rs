@@ -112,8 +112,8 @@ pub enum PacketEvent {
     Sent {
         /// Packet id.
         id: u64,
-        /// How the plan ended.
-        status: PlanStatus,
+        /// How the plan ended; `None` when it was not planned (a dropped packet while metrics are off).
+        status: Option<PlanStatus>,
         /// Arrival time, or `None` when the link dropped it.
         arrival_ns: Option<i64>,
         /// Why it was dropped (`loss`, `blackout`, `overflow`), if it was.
@@ -275,7 +275,8 @@ impl Episode {
     }
 
     /// Turns the per-tick ground-truth metrics (clearance, CTE) on or off. Training needs neither, and the
-    /// clearance query is the costliest part of a step after the LiDAR.
+    /// clearance query is the costliest part of a step after the LiDAR. Off, the VLA also skips planning
+    /// packets the link drops (see [`Episode::latest_plan`]); what the robot receives is unchanged.
     pub fn set_track_metrics(&mut self, on: bool) {
         self.track_metrics = on;
     }
@@ -356,7 +357,8 @@ impl Episode {
         &self.arrivals
     }
 
-    /// The VLA's latest generated plan (whether or not it will arrive).
+    /// The VLA's latest generated plan (whether or not it will arrive). With metrics off, a capture whose
+    /// packet the link drops is not planned, and this is `None` until the next capture.
     pub fn latest_plan(&self) -> Option<&Plan> {
         self.latest_plan.as_ref()
     }
@@ -483,9 +485,27 @@ impl Episode {
         self.arrivals.clear();
         let truth = self.ground_truth();
         if self.vla.is_due(self.now) {
-            let plan = self.vla.capture(self.now, &truth, &self.world);
-            let send_ns = self.now.0 + (self.scenario.vla.compute_s * 1e9).round() as i64;
-            let decision = self.link.send(send_ns, plan.packet.clone());
+            let (now, send_ns) = (
+                self.now,
+                self.now.0 + (self.scenario.vla.compute_s * 1e9).round() as i64,
+            );
+            let (vla, world) = (&mut self.vla, &self.world);
+            let mut plan = None;
+            let decision = self.link.send_with(send_ns, || {
+                let made = vla.capture(now, &truth, world);
+                let packet = made.packet.clone();
+                plan = Some(made);
+                packet
+            });
+            // A dropped packet's plan reaches nobody but the metrics (CTE against the latest generated intent)
+            // and the records; without them, planning it would only cost time (14 % of the plans in `paper-train`).
+            if plan.is_none() && self.track_metrics {
+                plan = Some(self.vla.capture(now, &truth, &self.world));
+            }
+            let id = match &plan {
+                Some(plan) => plan.packet.id,
+                None => self.vla.skip_capture(),
+            };
             let (arrival_ns, dropped_by) = match decision {
                 SendDecision::Delivered { arrival_ns } => (Some(arrival_ns), None),
                 SendDecision::DroppedByLoss => (None, Some("loss")),
@@ -493,12 +513,12 @@ impl Episode {
                 SendDecision::DroppedByOverflow => (None, Some("overflow")),
             };
             self.events.push(PacketEvent::Sent {
-                id: plan.packet.id,
-                status: plan.status,
+                id,
+                status: plan.as_ref().map(|plan| plan.status),
                 arrival_ns,
                 dropped_by,
             });
-            self.latest_plan = Some(plan);
+            self.latest_plan = plan;
         }
         for packet in self.link.deliver(self.now.0) {
             self.events.push(PacketEvent::Arrived {
@@ -529,4 +549,80 @@ impl Episode {
 /// The network link's seed for episode `seed` (its own stream, so nothing else shifts it).
 pub fn network_seed(seed: u64) -> u64 {
     stream(seed, Stream::Network).next_u64()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Turning the metrics off must change nothing the robot receives, and skip only plans nobody sees.
+    #[test]
+    fn metrics_off_skips_only_the_plans_of_dropped_packets() {
+        // The training world and link, with noisy and erroneous intents, so that a skipped capture that
+        // did not spend its packet id and random draw would change every later packet.
+        let scenario = Scenario::from_toml_str(
+            "name = \"train-noisy-intents\"\n[world]\nstatic_obstacles = 6\ndynamic_obstacles = 6\n\
+             [network]\nprofile = \"train\"\n\
+             [vla]\nwaypoint_noise_m = 0.03\nintent_error_probability = 0.3\n",
+            "test",
+            None,
+        )
+        .unwrap();
+        let (mut captures, mut skipped) = (0, 0);
+        for seed in 0..6 {
+            let Ok(mut on) = Episode::new(&scenario, seed) else {
+                continue;
+            };
+            let mut off = Episode::new(&scenario, seed).unwrap();
+            off.set_track_metrics(false);
+            while on.outcome().is_none() {
+                // Standing still: the episode runs to its time limit unless an obstacle comes by.
+                let (a, b) = (on.advance(None), off.advance(None));
+                assert_eq!(a, b, "seed {seed} tick {}", on.steps());
+                assert_eq!(on.arrivals(), off.arrivals());
+                assert_eq!(on.odometry(), off.odometry());
+                let bits = |e: &Episode| e.ranges().iter().map(|r| r.to_bits()).collect::<Vec<_>>();
+                assert_eq!(bits(&on), bits(&off));
+                assert_eq!(on.events().len(), off.events().len());
+                for (e_on, e_off) in on.events().iter().zip(off.events()) {
+                    match (e_on, e_off) {
+                        (
+                            PacketEvent::Sent {
+                                id,
+                                status,
+                                arrival_ns,
+                                dropped_by,
+                            },
+                            PacketEvent::Sent {
+                                id: id_off,
+                                status: status_off,
+                                arrival_ns: arrival_off,
+                                dropped_by: dropped_off,
+                            },
+                        ) => {
+                            captures += 1;
+                            assert_eq!(
+                                (id, arrival_ns, dropped_by),
+                                (id_off, arrival_off, dropped_off)
+                            );
+                            assert!(status.is_some(), "metrics on: every capture is planned");
+                            if dropped_by.is_some() {
+                                skipped += 1;
+                                assert_eq!(*status_off, None);
+                                assert!(off.latest_plan().is_none());
+                            } else {
+                                assert_eq!(status_off, status);
+                                assert_eq!(off.latest_plan(), on.latest_plan());
+                            }
+                        }
+                        (on_event, off_event) => assert_eq!(on_event, off_event),
+                    }
+                }
+            }
+        }
+        assert!(
+            skipped >= 5 && skipped < captures,
+            "{skipped} of {captures} captures dropped: the test must see both"
+        );
+    }
 }

@@ -423,8 +423,7 @@ impl VlaEmulator {
     /// next capture one period later. The random draws per capture are fixed in number, so the noise of
     /// later packets never depends on the plans of earlier ones.
     pub fn capture(&mut self, now: Stamp, robot: &Pose, world: &World) -> Plan {
-        self.next_capture = Stamp(self.next_capture.0 + self.config.period_ns());
-        let packet_seed = self.rng.next_u64();
+        let (id, packet_seed) = self.schedule();
         let status = self.plan_world_path(robot, world);
         let mut packet_rng = ChaCha8Rng::seed_from_u64(packet_seed);
         let rotation_rad = if packet_rng.random_bool(self.config.intent_error_probability) {
@@ -453,8 +452,6 @@ impl VlaEmulator {
         let mut world_path = Vec::with_capacity(waypoints.len() + 1);
         world_path.push(Point::from(robot.translation.vector));
         world_path.extend(waypoints.iter().map(|p| robot * p));
-        let id = self.next_id;
-        self.next_id += 1;
         Plan {
             packet: WaypointPacket {
                 id,
@@ -464,6 +461,21 @@ impl VlaEmulator {
             world_path,
             status,
         }
+    }
+
+    /// A capture whose packet nobody will see (the link drops it and no metrics are kept): schedules the
+    /// next capture and spends the packet's id and random draw as [`Self::capture`] does, without planning,
+    /// so every later packet is the one it would have been. Returns the packet's id.
+    pub fn skip_capture(&mut self) -> u64 {
+        self.schedule().0
+    }
+
+    /// Moves the schedule one period on and returns the capture's packet id and noise seed.
+    fn schedule(&mut self) -> (u64, u64) {
+        self.next_capture = Stamp(self.next_capture.0 + self.config.period_ns());
+        let id = self.next_id;
+        self.next_id += 1;
+        (id, self.rng.next_u64())
     }
 
     /// A privileged plan: the path the VLA would send if `t_a` were now and the network were perfect, in the
