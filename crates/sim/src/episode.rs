@@ -2,7 +2,8 @@
 //!
 //! One control tick at `t_k = k / control_hz`:
 //! 1. the VLA captures `t_a = t_k` if it is due and sends its packet into the link (it arrives after the
-//!    link's delay, possibly in the same tick when the delay is zero);
+//!    link's delay, possibly in the same tick when the delay is zero; with metrics off, a packet the link
+//!    drops is not planned);
 //! 2. the link delivers every packet whose arrival time is `≤ t_k`;
 //! 3. the robot reports odometry stamped `t_k` and the LiDAR scans;
 //! 4. the method turns arrivals, odometry and scan into a sub-goal (or `None`: stop), the shared controller
