@@ -1,7 +1,8 @@
 """Anchor for the simulator benchmark: Safety-Gymnasium's SafetyPointGoal1-v0 (the paper's training stack).
 
 Measures random-action environment steps per second on one core, with resets counted and without, so the
-Rust simulator's steps/s can be compared against it on the same machine. Setup (Python 3.10 only; `side_by_side.py` runs this beside the simulator bench):
+Rust simulator's steps/s can be compared against it on the same machine (`side_by_side.py` runs the two in
+alternation). Setup (Python 3.10 only):
 
     ~/.pyenv/versions/3.10.13/bin/python -m venv /tmp/sg310
     /tmp/sg310/bin/pip install -r scripts/anchor/requirements.txt
