@@ -490,19 +490,16 @@ impl Episode {
                 self.now,
                 self.now.0 + (self.scenario.vla.compute_s * 1e9).round() as i64,
             );
-            let (vla, world) = (&mut self.vla, &self.world);
-            let mut plan = None;
-            let decision = self.link.send_with(send_ns, || {
-                let made = vla.capture(now, &truth, world);
-                let packet = made.packet.clone();
-                plan = Some(made);
-                packet
-            });
             // A dropped packet's plan reaches nobody but the metrics (CTE against the latest generated intent)
-            // and the records; without them, planning it would only cost time (14 % of the plans in `paper-train`).
-            if plan.is_none() && self.track_metrics {
-                plan = Some(self.vla.capture(now, &truth, &self.world));
-            }
+            // and the records; without them, only delivered packets are planned (14 % of the plans in
+            // `paper-train` are dropped).
+            let (vla, world) = (&mut self.vla, &self.world);
+            let mut plan = self.track_metrics.then(|| vla.capture(now, &truth, world));
+            let decision = self.link.send_with(send_ns, || {
+                plan.get_or_insert_with(|| vla.capture(now, &truth, world))
+                    .packet
+                    .clone()
+            });
             let id = match &plan {
                 Some(plan) => plan.packet.id,
                 None => self.vla.skip_capture(),
@@ -586,38 +583,33 @@ mod tests {
                 assert_eq!(bits(&on), bits(&off));
                 assert_eq!(on.events().len(), off.events().len());
                 for (e_on, e_off) in on.events().iter().zip(off.events()) {
-                    match (e_on, e_off) {
-                        (
-                            PacketEvent::Sent {
-                                id,
-                                status,
-                                arrival_ns,
-                                dropped_by,
-                            },
-                            PacketEvent::Sent {
-                                id: id_off,
-                                status: status_off,
-                                arrival_ns: arrival_off,
-                                dropped_by: dropped_off,
-                            },
-                        ) => {
+                    // Off must see the same event, except that a dropped packet was not planned.
+                    let expected = match *e_on {
+                        PacketEvent::Sent {
+                            id,
+                            status,
+                            arrival_ns,
+                            dropped_by,
+                        } => {
                             captures += 1;
-                            assert_eq!(
-                                (id, arrival_ns, dropped_by),
-                                (id_off, arrival_off, dropped_off)
-                            );
                             assert!(status.is_some(), "metrics on: every capture is planned");
                             if dropped_by.is_some() {
                                 skipped += 1;
-                                assert_eq!(*status_off, None);
                                 assert!(off.latest_plan().is_none());
+                                PacketEvent::Sent {
+                                    id,
+                                    status: None,
+                                    arrival_ns,
+                                    dropped_by,
+                                }
                             } else {
-                                assert_eq!(status_off, status);
                                 assert_eq!(off.latest_plan(), on.latest_plan());
+                                *e_on
                             }
                         }
-                        (on_event, off_event) => assert_eq!(on_event, off_event),
-                    }
+                        arrived => arrived,
+                    };
+                    assert_eq!(*e_off, expected);
                 }
             }
         }
