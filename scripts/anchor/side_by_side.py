@@ -20,10 +20,12 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
-WORLDS = 16  # the bench steps 16 worlds per iteration (benches/sim_env.rs)
 BENCHES = ("paper_train", "paper_train_small_obstacles")
-TIME = re.compile(r"^on_cpu/vec_env/step_16_worlds_with_autoreset/(\S+)\s*\n\s*time:\s*\[\S+ \S+ (\S+) (\S+)", re.M)
-UNIT_S = {"ns": 1e-9, "µs": 1e-6, "us": 1e-6, "ms": 1e-3, "s": 1.0}
+# Criterion's throughput line (the bench counts one element per world step): the median of its three values.
+THROUGHPUT = re.compile(
+    r"^on_cpu/vec_env/step_16_worlds_with_autoreset/(\S+)\s*\n.*\n\s*thrpt:\s*\[\S+ \S+ (\S+) (\S+)", re.M
+)
+ELEMENTS = {"elem/s": 1.0, "Kelem/s": 1e3, "Melem/s": 1e6, "Gelem/s": 1e9}
 
 
 def bench_executable() -> str:
@@ -41,16 +43,16 @@ def bench_executable() -> str:
 
 
 def bench_round(executable: str) -> dict:
-    """Seconds per 16-world step of each bench, from one run of the thread-CPU group."""
+    """Environment steps per second (thread-CPU) of each bench, from one run of the thread-CPU group."""
     out = subprocess.run(
         [executable, "--bench", "on_cpu", "--noplot", "--warm-up-time", "1", "--measurement-time", "4"],
         cwd=ROOT, check=True, capture_output=True, text=True,
     ).stdout
-    times = {name: float(value) * UNIT_S[unit] for name, value, unit in TIME.findall(out)}
-    missing = [b for b in BENCHES if b not in times]
+    rates = {name: float(value) * ELEMENTS[unit] for name, value, unit in THROUGHPUT.findall(out)}
+    missing = [b for b in BENCHES if b not in rates]
     if missing:
-        sys.exit(f"side_by_side: no time for {missing} in the bench output")
-    return times
+        sys.exit(f"side_by_side: no throughput for {missing} in the bench output")
+    return rates
 
 
 def anchor_round(python: str) -> dict:
@@ -77,13 +79,13 @@ def main() -> None:
     steps_per_s = {b: [] for b in BENCHES}
     anchor = []
     for r in range(1, args.rounds + 1):
-        times = bench_round(executable)
+        rates = bench_round(executable)
         for b in BENCHES:
-            steps_per_s[b].append(WORLDS / times[b])
+            steps_per_s[b].append(rates[b])
         a = anchor_round(args.anchor_python)
         anchor.append(a["steps_per_s_including_resets"])
         print(f"round {r}/{args.rounds}: " + ", ".join(
-            f"{b} {WORLDS / times[b]:,.0f} steps/s" for b in BENCHES
+            f"{b} {rates[b]:,.0f} steps/s" for b in BENCHES
         ) + f"; anchor {anchor[-1]:.1f} steps/s (steps only {a['steps_per_s_steps_only']:.0f}, "
             f"reset {a['mean_reset_s']:.2f} s)", flush=True)
 
