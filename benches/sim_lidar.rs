@@ -1,5 +1,6 @@
 //! The simulator's world hot paths: one 144-beam LiDAR scan (target ≤ 10 µs), and what a reset and a
-//! step cost the environment (world generation with its A* feasibility check, obstacle motion).
+//! step cost the environment (world generation with its A* feasibility check, the VLA emulator's static
+//! grid and cost-to-goal field, obstacle motion).
 //!
 //! Run: `cargo bench --bench sim_lidar`. Every measurement cycles through 64 generated worlds and
 //! random collision-free poses, so no single lucky layout sets the number.
@@ -9,6 +10,7 @@ use asyncshield::sim::footprint::Footprint;
 use asyncshield::sim::grid::{AStar, OccupancyGrid};
 use asyncshield::sim::lidar::{Lidar, LidarConfig};
 use asyncshield::sim::rng::{Stream, stream};
+use asyncshield::sim::vla::{VlaConfig, VlaEmulator};
 use asyncshield::sim::world::{World, WorldConfig};
 use criterion::{Criterion, criterion_group, criterion_main};
 use rand::RngExt;
@@ -113,6 +115,21 @@ fn world(c: &mut Criterion) {
             let (grid, start, goal) = &grids[i % grids.len()];
             i += 1;
             black_box(astar.plan(grid, start, goal, &mut path).is_ok())
+        })
+    });
+    // The VLA emulator's per-episode work: the static grid at the plan's inflation and the cost-to-goal field.
+    let mut vla = VlaEmulator::new(
+        &VlaConfig::default(),
+        &scenes[0].0,
+        config.robot_radius_m,
+        0,
+    )
+    .unwrap();
+    group.bench_function("vla_reset/paper_train", |b| {
+        b.iter(|| {
+            let (world, _) = &scenes[i % scenes.len()];
+            i += 1;
+            vla.reset(world, config.robot_radius_m, 0);
         })
     });
     group.finish();

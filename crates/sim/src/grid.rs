@@ -3,8 +3,9 @@
 //! Two users plan on the same grid: world generation proves the goal reachable on the static map, and the
 //! VLA emulator plans its waypoints at `t_a`. A cell is **occupied when its centre lies within `inflation_m`
 //! of a wall or an obstacle** (centre test, not whole-cell coverage): add half a cell diagonal to the
-//! inflation for a guarantee over the whole cell. Rasterising only visits the cells inside each part's
-//! inflated bounding box, so a static 10 m map at 0.2 m costs tens of microseconds.
+//! inflation for a guarantee over the whole cell. Rasterising visits only the cells inside each part's
+//! inflated bounding box, and tests only the edges of each row's span (parts are convex), so a static 10 m
+//! map at 0.1 m costs tens of microseconds.
 
 use std::cmp::Reverse;
 use std::collections::BinaryHeap;
@@ -12,6 +13,11 @@ use std::collections::BinaryHeap;
 use asyncshield_core::math::Point;
 
 use crate::world::{Obstacle, World};
+
+/// How much deeper than the inflation a cell centre must lie to vouch for its row neighbours in
+/// [`OccupancyGrid::stamp`], m: a micrometre, far above the rounding of a point–part distance on any map
+/// below a thousand kilometres, far below a cell.
+const CERTAIN_MARGIN_M: f64 = 1e-6;
 
 /// A square occupancy grid over the map `[0, size_m]²`; cell `(ix, iy)` has its centre at
 /// `((ix + ½)·res, (iy + ½)·res)`.
@@ -79,7 +85,14 @@ impl OccupancyGrid {
     }
 
     /// Marks the cells whose centre is within `inflation_m` of `obstacle` at its current pose.
+    ///
+    /// Every part is convex, so its inflated region crosses a row of cell centres in one interval. Each row
+    /// is tested from the left up to the first centre *certainly* inside (within `inflation_m` less
+    /// [`CERTAIN_MARGIN_M`]) and from the right likewise; the centres between two such centres are inside
+    /// by convexity with that margin to spare, far above any rounding of the test, so they are marked
+    /// without testing. Every cell gets exactly the answer of its own test.
     pub fn stamp(&mut self, obstacle: &Obstacle, inflation_m: f64) {
+        let certain_m = inflation_m - CERTAIN_MARGIN_M;
         for part in obstacle.placed() {
             let b = part.bound();
             let reach = b.r + inflation_m;
@@ -90,13 +103,24 @@ impl OccupancyGrid {
                 continue;
             };
             for iy in y0..=y1 {
-                for ix in x0..=x1 {
-                    let index = iy * self.width + ix;
-                    if !self.occupied[index] && part.is_within(&self.centre_of(ix, iy), inflation_m)
-                    {
-                        self.occupied[index] = true;
+                let row = iy * self.width;
+                // Tests one free cell and marks it if inside; true when it is certainly inside.
+                let mut visit = |ix: usize| {
+                    if self.occupied[row + ix] {
+                        return false;
                     }
-                }
+                    let centre = self.centre_of(ix, iy);
+                    let inside = part.is_within(&centre, inflation_m);
+                    self.occupied[row + ix] = inside;
+                    inside && part.is_within(&centre, certain_m)
+                };
+                let Some(first) = (x0..=x1).find(|&ix| visit(ix)) else {
+                    continue;
+                };
+                let Some(last) = (first + 1..=x1).rev().find(|&ix| visit(ix)) else {
+                    continue;
+                };
+                self.occupied[row + first + 1..row + last].fill(true);
             }
         }
     }
@@ -447,6 +471,46 @@ mod tests {
         }
         assert!(!grid.is_free(grid.width(), 0), "outside counts as occupied");
         assert_eq!(grid.cell_of(&Point::new(-0.1, 1.0)), None);
+    }
+
+    /// Row spans must give every cell the answer of its own test: compared with testing every cell of each
+    /// part's box, in generated worlds (every obstacle kind, static and dynamic) at several inflations
+    /// (zero included, where no centre is certain) and cell sizes.
+    #[test]
+    fn stamping_by_row_spans_equals_testing_every_cell() {
+        let configs = [WorldConfig::paper_train(), WorldConfig::paper_eval()];
+        let (mut cells, mut occupied) = (0usize, 0usize);
+        for (seed, config) in (0..12u64).zip(configs.iter().cycle()) {
+            let world = World::generate(config, seed).unwrap();
+            for (inflation_m, resolution_m) in
+                [(0.0, 0.1), (0.3, 0.1), (0.5, 0.1), (0.5, 0.2), (0.35, 0.05)]
+            {
+                let grid = OccupancyGrid::rasterise(&world, inflation_m, resolution_m);
+                let mut reference = OccupancyGrid::new(world.bounds().size_m, resolution_m);
+                reference.mark_walls(inflation_m);
+                for part in world.obstacles().iter().flat_map(|o| o.placed()) {
+                    for iy in 0..reference.height() {
+                        for ix in 0..reference.width() {
+                            if part.is_within(&reference.centre_of(ix, iy), inflation_m) {
+                                let width = reference.width();
+                                reference.occupied[iy * width + ix] = true;
+                            }
+                        }
+                    }
+                }
+                assert_eq!(
+                    grid, reference,
+                    "seed {seed}, inflation {inflation_m}, cell {resolution_m}"
+                );
+                cells += grid.occupied.len();
+                occupied += grid.occupied.iter().filter(|&&o| o).count();
+            }
+        }
+        // The worlds are cluttered, not empty or full.
+        assert!(
+            occupied > cells / 10 && occupied < cells * 9 / 10,
+            "{occupied} of {cells}"
+        );
     }
 
     #[test]

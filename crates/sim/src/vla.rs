@@ -201,6 +201,8 @@ const NEIGHBOURS: [(i32, i32, u32); 8] = [
     (-1, 1, DIAGONAL),
     (-1, -1, DIAGONAL),
 ];
+/// For each diagonal step of [`NEIGHBOURS`] (indices 4–7), the indices of the two straight steps beside it.
+const DIAGONAL_SIDES: [[usize; 2]; 4] = [[0, 2], [0, 3], [1, 2], [1, 3]];
 
 /// A cell's search state in one word, half the memory of a struct with a parent index (a trainer steps many
 /// worlds in turn, each with its own grid): the cost `g` reached so far (bits 0–31), closed (bit 32), the
@@ -395,13 +397,15 @@ impl VlaEmulator {
         self.resolution_m = grid.resolution_m();
         let n = grid.width() * grid.height();
         self.flags.clear();
-        self.flags.extend((0..n).map(|i| {
-            if grid.is_free(i % self.width, i / self.width) {
-                0
-            } else {
-                STATIC_BLOCKED
-            }
-        }));
+        for y in 0..self.height {
+            self.flags.extend((0..self.width).map(|x| {
+                if grid.is_free(x, y) {
+                    0
+                } else {
+                    STATIC_BLOCKED
+                }
+            }));
+        }
         self.touched.clear();
         self.cells.clear();
         self.cells.resize(n, CellState::default());
@@ -563,6 +567,8 @@ impl VlaEmulator {
         diagonal.clear();
         self.field[goal as usize] = 0;
         straight.push_back(field_entry(0, goal));
+        let width = self.width as i64;
+        let offsets = NEIGHBOURS.map(|(dx, dy, _)| i64::from(dy) * width + i64::from(dx));
         loop {
             let entry = match (straight.front(), diagonal.front()) {
                 (Some(&s), Some(&d)) if d < s => diagonal.pop_front(),
@@ -575,18 +581,33 @@ impl VlaEmulator {
                 continue;
             }
             let (x, y) = self.xy(cell);
-            for (dx, dy, step) in NEIGHBOURS {
-                let Some(next) = self.neighbour_of(x, y, dx, dy) else {
-                    continue;
+            // Away from the grid's edge every neighbour exists: index offsets instead of bounds tests.
+            let interior = x >= 1 && y >= 1 && x + 1 < self.width && y + 1 < self.height;
+            let neighbours: [Option<u32>; 8] = if interior {
+                offsets.map(|offset| Some((i64::from(cell) + offset) as u32))
+            } else {
+                NEIGHBOURS.map(|(dx, dy, _)| self.neighbour_of(x, y, dx, dy))
+            };
+            let free = |next: Option<u32>| {
+                next.is_some_and(|c| self.flags[c as usize] & STATIC_BLOCKED == 0)
+            };
+            let straight_free = [
+                free(neighbours[0]),
+                free(neighbours[1]),
+                free(neighbours[2]),
+                free(neighbours[3]),
+            ];
+            for (k, (&(_, _, step), &next)) in NEIGHBOURS.iter().zip(&neighbours).enumerate() {
+                let Some(next) = next else { continue };
+                let passable = match k.checked_sub(4) {
+                    // A diagonal step needs both straight cells beside it.
+                    Some(diagonal) => {
+                        let [a, b] = DIAGONAL_SIDES[diagonal];
+                        straight_free[a] && straight_free[b] && free(Some(next))
+                    }
+                    None => straight_free[k],
                 };
-                // A diagonal step needs both straight cells beside it (they exist when `next` does).
-                let free = |c: i64| self.flags[c as usize] & STATIC_BLOCKED == 0;
-                if !free(i64::from(next))
-                    || (dx != 0
-                        && dy != 0
-                        && !(free(i64::from(next) - i64::from(dy) * self.width as i64)
-                            && free(i64::from(next) - i64::from(dx))))
-                {
+                if !passable {
                     continue;
                 }
                 let candidate = cost + step;
@@ -968,6 +989,79 @@ mod tests {
                 .map(|k| w[0] + (w[1] - w[0]) * (k as f64 / samples as f64))
                 .find(|p| world.footprint_collides(&disc, &pose(p.x, p.y, 0.0)))
         })
+    }
+
+    /// The cost-to-goal field is the plain heap Dijkstra's over the same graph, cell for cell: generated
+    /// worlds, and goals on each edge of the grid (whose cell the wall's inflation blocks, yet it seeds the
+    /// field: the only cells with neighbours off the grid).
+    #[test]
+    fn the_static_field_is_a_heap_dijkstras() {
+        let reference = |vla: &VlaEmulator| {
+            let (width, height) = (vla.width as i64, vla.height as i64);
+            let free = |x: i64, y: i64| {
+                (0..width).contains(&x)
+                    && (0..height).contains(&y)
+                    && vla.flags[(y * width + x) as usize] & STATIC_BLOCKED == 0
+            };
+            let mut field = vec![UNREACHABLE; vla.flags.len()];
+            let mut heap = BinaryHeap::new();
+            if let Some(goal) = vla.cell_of(&vla.goal) {
+                field[goal as usize] = 0;
+                heap.push(Reverse((0, goal)));
+            }
+            while let Some(Reverse((cost, cell))) = heap.pop() {
+                if cost > field[cell as usize] {
+                    continue;
+                }
+                let (x, y) = (i64::from(cell) % width, i64::from(cell) / width);
+                for (dx, dy, step) in NEIGHBOURS {
+                    let (dx, dy) = (i64::from(dx), i64::from(dy));
+                    let (nx, ny) = (x + dx, y + dy);
+                    if free(nx, ny) && (dx == 0 || dy == 0 || (free(x + dx, y) && free(x, y + dy)))
+                    {
+                        let next = (ny * width + nx) as usize;
+                        if cost + step < field[next] {
+                            field[next] = cost + step;
+                            heap.push(Reverse((cost + step, next as u32)));
+                        }
+                    }
+                }
+            }
+            field
+        };
+        // A thin inflation (a point robot, the least margin) leaves the cells next to the wall band free, so
+        // an edge goal's field spreads through the edge cells' neighbours.
+        let thin = VlaConfig {
+            margin_m: 0.08,
+            ..VlaConfig::default()
+        };
+        let (mut compared, mut spread) = (0, 0);
+        for seed in 0..6 {
+            let Ok(world) = World::generate(&WorldConfig::paper_train(), seed) else {
+                continue;
+            };
+            let vla = VlaEmulator::new(&VlaConfig::default(), &world, RADIUS_M, seed).unwrap();
+            assert_eq!(vla.field, reference(&vla), "seed {seed}");
+            let mut vla = VlaEmulator::new(&thin, &world, 0.0, seed).unwrap();
+            for goal in
+                [(0.02, 5.0), (9.99, 3.0), (5.0, 0.0), (7.0, 9.99)].map(|(x, y)| Point::new(x, y))
+            {
+                vla.goal = goal;
+                vla.compute_field();
+                let field = reference(&vla);
+                assert_eq!(vla.field, field, "seed {seed}, goal {goal:?}");
+                compared += 1;
+                // An obstacle may close the edge cell in; most goals must reach the map.
+                if field.iter().filter(|&&c| c != UNREACHABLE).count() > field.len() / 4 {
+                    spread += 1;
+                }
+            }
+        }
+        assert!(compared >= 16, "only {compared} fields compared");
+        assert!(
+            spread * 4 >= compared * 3,
+            "only {spread} of {compared} edge goals reach the map"
+        );
     }
 
     #[test]
