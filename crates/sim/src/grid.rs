@@ -88,9 +88,9 @@ impl OccupancyGrid {
     ///
     /// Every part is convex, so its inflated region crosses a row of cell centres in one interval. Each row
     /// is tested from the left up to the first centre *certainly* inside (within `inflation_m` less
-    /// [`CERTAIN_MARGIN_M`]) and from the right likewise; the centres between two such centres are inside
-    /// by convexity with that margin to spare, far above any rounding of the test, so they are marked
-    /// without testing. Every cell gets exactly the answer of its own test.
+    /// `CERTAIN_MARGIN_M`, a micrometre) and from the right likewise; the centres between two such centres
+    /// are inside by convexity with that margin to spare, far above any rounding of the test, so they are
+    /// marked without testing. Every cell gets exactly the answer of its own test.
     pub fn stamp(&mut self, obstacle: &Obstacle, inflation_m: f64) {
         let certain_m = inflation_m - CERTAIN_MARGIN_M;
         for part in obstacle.placed() {
