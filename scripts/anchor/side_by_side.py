@@ -1,10 +1,10 @@
 """The simulator's step rate and the Safety-Gymnasium anchor, measured side by side on this machine.
 
 The issue's targets are relative to the anchor measured beside the simulator, and both numbers move with the
-hardware (2026-12-16: 50,600 steps/s and 548 anchor steps/s; 2026-12-18, another machine: 44,700 and 384;
-a third the same day: 53,751 and 533),
-so they are only comparable when taken in alternation on one machine. Each round runs the `sim_env`
-benchmark's thread-CPU group once, then the anchor once; the medians and the ratio are printed at the end.
+hardware (2026-12-16: 50,600 steps/s and 548 anchor steps/s; 2026-12-18, another machine: 44,700 and 384; a
+third the same day: 53,751 and 533), so they are only comparable when taken in alternation on one machine.
+Each round runs the `sim_env` benchmark's thread-CPU group once, then the anchor once; the medians and the
+ratio are printed at the end.
 
     python3 scripts/anchor/side_by_side.py --rounds 5 --anchor-python /tmp/sg310/bin/python
 
