@@ -7,10 +7,9 @@
 //! episodes end the way a competent policy's do — at the goal, in a collision or at the time limit — and the
 //! reset rate is realistic. steps/s = 16 / (time per iteration).
 //!
-//! Two worlds: the paper's `paper_train` (obstacle equivalent radius U(0.2, 2.0) m), and
-//! `paper_train_small_obstacles` (`crates/sim/examples/paper-train-small-obstacles.toml`, U(0.2, 1.0) m, the
-//! sensitivity study of `models/asyncshield-small-obstacles.md`). The gap between them is the VLA emulator's
-//! A* filling pockets that large dynamic obstacles close off (`crates/sim/README.md#measured`).
+//! Two worlds: the paper's `paper_train` (obstacles of equal-area radius U(0.1, 1.0) m, the size ruling) and
+//! the stress preset `paper_literal_train` (U(0.2, 2.0) m, the size read literally), where the VLA
+//! emulator's A* has more pockets to fill (`crates/sim/README.md#measured`).
 //!
 //! Run: `cargo bench --bench sim_env`. Like `benches/core.rs` it runs twice: with criterion's wall clock
 //! and as `on_cpu/…` with the benchmark thread's CPU time, which a busy neighbour on this shared machine
@@ -32,20 +31,14 @@ const PURSUIT_X: usize = 2 * PURE_PURSUIT_LOOKAHEAD_INDEX;
 
 /// The scenarios measured, by bench name.
 fn scenarios() -> [(&'static str, Scenario); 2] {
-    let small = concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/crates/sim/examples/paper-train-small-obstacles.toml"
-    );
     [
-        (
-            "paper_train",
-            Scenario::preset("paper-train").expect("the paper-train preset loads"),
-        ),
-        (
-            "paper_train_small_obstacles",
-            Scenario::load(small).expect("the small-obstacle training scenario loads"),
-        ),
+        ("paper_train", "paper-train"),
+        ("paper_literal_train", "paper-literal-train"),
     ]
+    .map(|(bench, preset)| {
+        let scenario = Scenario::preset(preset).expect("the training presets load");
+        (bench, scenario)
+    })
 }
 
 fn vec_env_step<M: Measurement>(c: &mut Criterion<M>, prefix: &str) {

@@ -1,6 +1,7 @@
-//! The simulator's world hot paths: one 144-beam LiDAR scan (target ≤ 10 µs), and what a reset and a
-//! step cost the environment (world generation with its A* feasibility check, the VLA emulator's static
-//! grid and cost-to-goal field, obstacle motion).
+//! The simulator's world hot paths: one 144-beam LiDAR scan (target ≤ 10 µs), the VLA emulator's camera
+//! cast (which obstacles its forward camera sees) and one whole capture, and what a reset and a step cost
+//! the environment (world generation with its A* feasibility check, the VLA emulator's static grid and
+//! cost-to-goal field, obstacle motion).
 //!
 //! Run: `cargo bench --bench sim_lidar`. Every measurement cycles through 64 generated worlds and
 //! random collision-free poses, so no single lucky layout sets the number.
@@ -71,6 +72,50 @@ fn lidar(c: &mut Criterion) {
     group.finish();
 }
 
+/// The VLA's camera on its own (`[vla]` defaults: 90°, 5 m, 180 rays, occlusion by the LiDAR code), and a
+/// whole capture (camera, A*, shortcut, resampling) from the same poses.
+fn camera(c: &mut Criterion) {
+    let mut group = c.benchmark_group("vla");
+    let config = WorldConfig::paper_eval();
+    let scenes = scenes(&config);
+    let vla_config = VlaConfig::default();
+    let mut camera = Lidar::new(
+        LidarConfig {
+            beams: vla_config.camera_rays,
+            fov_rad: vla_config.camera_fov_deg.to_radians(),
+            range_min_m: 0.0,
+            range_max_m: vla_config.camera_range_m,
+            noise_std_m: 0.0,
+            ..LidarConfig::default()
+        },
+        0,
+    )
+    .unwrap();
+    let mut seen = Vec::new();
+    let mut i = 0;
+    group.bench_function("camera_cast/paper_eval_11_obstacles", |b| {
+        b.iter(|| {
+            let (world, base) = &scenes[i % scenes.len()];
+            i += 1;
+            camera.first_hits(world, base, &mut seen);
+            black_box(seen.len())
+        })
+    });
+    let mut vlas: Vec<VlaEmulator> = scenes
+        .iter()
+        .map(|(world, _)| VlaEmulator::new(&vla_config, world, config.robot_radius_m, 0).unwrap())
+        .collect();
+    group.bench_function("capture/paper_eval_11_obstacles", |b| {
+        b.iter(|| {
+            let k = i % scenes.len();
+            i += 1;
+            let (world, base) = &scenes[k];
+            black_box(vlas[k].plan_now(base, world).len())
+        })
+    });
+    group.finish();
+}
+
 fn world(c: &mut Criterion) {
     let mut group = c.benchmark_group("world");
     let config = WorldConfig::paper_train();
@@ -135,5 +180,5 @@ fn world(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, lidar, world);
+criterion_group!(benches, lidar, camera, world);
 criterion_main!(benches);

@@ -82,12 +82,20 @@ fn clear_cut_seeds(scenario: &Scenario, count: usize) -> Vec<u64> {
     let rates = [scenario.clone(), live_robot(scenario.clone())];
     let clear_cut = |seed: u64| {
         rates.iter().all(|s| {
-            let mut shield = MethodId::AsyncShield.build(&models).unwrap();
+            let mut shield = MethodId::AsyncShield
+                .build(&models)
+                .unwrap()
+                .into_method()
+                .unwrap();
             let a = run_episode(s, seed, shield.as_mut()).unwrap();
             if a.outcome != Outcome::Success || a.risk_steps > 0 {
                 return false;
             }
-            let mut naive = MethodId::NoTemporalAlignment.build(&models).unwrap();
+            let mut naive = MethodId::NoTemporalAlignment
+                .build(&models)
+                .unwrap()
+                .into_method()
+                .unwrap();
             run_episode(s, seed, naive.as_mut()).unwrap().outcome == Outcome::Collision
         })
     };

@@ -21,7 +21,7 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
-BENCHES = ("paper_train", "paper_train_small_obstacles")
+BENCHES = ("paper_train", "paper_literal_train")
 # Criterion's throughput line (the bench counts one element per world step): the median of its three values.
 THROUGHPUT = re.compile(
     r"^on_cpu/vec_env/step_16_worlds_with_autoreset/(\S+)\s*\n.*\n\s*thrpt:\s*\[\S+ \S+ (\S+) (\S+)", re.M

@@ -169,15 +169,20 @@ pub enum Outcome {
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct EpisodeRecorder {
     steps: u64,
+    cte_steps: u64,
     cte_sum_m: f64,
     risk_steps: u64,
 }
 
 impl EpisodeRecorder {
-    /// Records one step: the robot's distance to the VLA's latest generated intent and its clearance.
-    pub fn step(&mut self, constants: &MetricConstants, cte_m: f64, clearance_m: f64) {
+    /// Records one step: the robot's distance to the VLA intent in force on it (`None` before any intent
+    /// has arrived: such steps have no reference and do not count towards CTE) and its clearance.
+    pub fn step(&mut self, constants: &MetricConstants, cte_m: Option<f64>, clearance_m: f64) {
         self.steps += 1;
-        self.cte_sum_m += cte_m;
+        if let Some(cte_m) = cte_m {
+            self.cte_steps += 1;
+            self.cte_sum_m += cte_m;
+        }
         if clearance_m < constants.d_risk_m {
             self.risk_steps += 1;
         }
@@ -190,8 +195,8 @@ impl EpisodeRecorder {
             outcome,
             duration_s,
             steps: self.steps,
-            mean_cte_m: if self.steps > 0 {
-                self.cte_sum_m / self.steps as f64
+            mean_cte_m: if self.cte_steps > 0 {
+                self.cte_sum_m / self.cte_steps as f64
             } else {
                 0.0
             },
@@ -211,7 +216,7 @@ pub struct EpisodeSummary {
     pub duration_s: f64,
     /// Control steps.
     pub steps: u64,
-    /// Mean per-step CTE, m.
+    /// Mean CTE over the steps with an intent in force, m (0 when none arrived).
     pub mean_cte_m: f64,
     /// Steps with clearance below `d_risk`.
     pub risk_steps: u64,
@@ -232,6 +237,9 @@ pub struct MethodMetrics {
     pub ttg_s: Option<f64>,
     /// Size of the shared-success set.
     pub shared_successes: usize,
+    /// Median time to goal over the method's own successes, s (`None` without any): never empty when the
+    /// method succeeds at all, but biased towards the easy episodes a weak method solves.
+    pub own_median_ttg_s: Option<f64>,
 }
 
 /// Aggregates each method's episodes; TTG is computed on the episodes (by [`EpisodeSummary::episode`])
@@ -277,7 +285,22 @@ pub fn aggregate(methods: &[&[EpisodeSummary]]) -> Vec<MethodMetrics> {
                 })
                 .map(|e| e.duration_s)
                 .collect();
+            let mut own: Vec<f64> = episodes
+                .iter()
+                .filter(|e| e.outcome == Outcome::Success)
+                .map(|e| e.duration_s)
+                .collect();
+            own.sort_by(f64::total_cmp);
+            let own_median_ttg_s = (!own.is_empty()).then(|| {
+                let mid = own.len() / 2;
+                if own.len() % 2 == 1 {
+                    own[mid]
+                } else {
+                    0.5 * (own[mid - 1] + own[mid])
+                }
+            });
             MethodMetrics {
+                own_median_ttg_s,
                 episodes: n,
                 success_rate_pct: 100.0 * ratio(successes, n),
                 cte_m: if n > 0 {
@@ -403,7 +426,7 @@ mod tests {
         id: u64,
         outcome: Outcome,
         duration_s: f64,
-        ctes: &[f64],
+        ctes: &[Option<f64>],
         clearances: &[f64],
     ) -> EpisodeSummary {
         let c = MetricConstants::default();
@@ -419,25 +442,31 @@ mod tests {
         use Outcome::*;
         // Method A solves episodes 1, 2, 3; B solves 2, 3; C solves 1, 3. Shared: {3}.
         let a = [
-            episode(1, Success, 5.0, &[0.1, 0.3], &[1.0, 1.0]),
-            episode(2, Success, 7.0, &[0.2], &[0.1]),
+            episode(1, Success, 5.0, &[Some(0.1), Some(0.3)], &[1.0, 1.0]),
+            episode(2, Success, 7.0, &[Some(0.2)], &[0.1]),
             episode(
                 3,
                 Success,
                 9.0,
-                &[0.0, 0.0, 0.0, 0.4],
+                &[Some(0.0), Some(0.0), Some(0.0), Some(0.4)],
                 &[0.1, 0.1, 1.0, 1.0],
             ),
         ];
         let b = [
-            episode(1, Collision, 2.0, &[1.0], &[-0.1]),
-            episode(2, Success, 6.0, &[0.5, 0.5], &[1.0, 1.0]),
-            episode(3, Success, 12.0, &[0.3], &[1.0]),
+            episode(1, Collision, 2.0, &[Some(1.0)], &[-0.1]),
+            episode(2, Success, 6.0, &[Some(0.5), Some(0.5)], &[1.0, 1.0]),
+            episode(3, Success, 12.0, &[Some(0.3)], &[1.0]),
         ];
         let c = [
-            episode(1, Success, 4.0, &[0.0], &[1.0]),
-            episode(2, Timeout, 30.0, &[0.2, 0.2, 0.2], &[1.0, 1.0, 1.0]),
-            episode(3, Success, 15.0, &[0.6], &[1.0]),
+            episode(1, Success, 4.0, &[Some(0.0)], &[1.0]),
+            episode(
+                2,
+                Timeout,
+                30.0,
+                &[Some(0.2), Some(0.2), Some(0.2)],
+                &[1.0, 1.0, 1.0],
+            ),
+            episode(3, Success, 15.0, &[Some(0.6)], &[1.0]),
         ];
         let rows = aggregate(&[&a, &b, &c]);
         assert_relative_eq!(rows[0].success_rate_pct, 100.0);
@@ -463,5 +492,31 @@ mod tests {
         // An empty shared set has no TTG.
         let rows = aggregate(&[&a[..1], &b[..1]]);
         assert_eq!(rows[0].ttg_s, None);
+        // Each method's own median TTG never depends on the others: A (5, 7, 9), B (6, 12), C (4, 15).
+        assert_eq!(
+            aggregate(&[&a, &b, &c])
+                .iter()
+                .map(|r| r.own_median_ttg_s)
+                .collect::<Vec<_>>(),
+            vec![Some(7.0), Some(9.0), Some(9.5)]
+        );
+        assert_eq!(aggregate(&[&b[..1]])[0].own_median_ttg_s, None);
+    }
+
+    #[test]
+    fn cte_counts_only_the_steps_with_an_intent_in_force() {
+        let e = episode(
+            1,
+            Outcome::Success,
+            1.0,
+            &[None, None, Some(0.3), Some(0.1)],
+            &[1.0; 4],
+        );
+        assert_relative_eq!(e.mean_cte_m, 0.2, epsilon = 1e-12);
+        assert_eq!(e.steps, 4);
+        assert_eq!(
+            episode(2, Outcome::Timeout, 1.0, &[None], &[1.0]).mean_cte_m,
+            0.0
+        );
     }
 }

@@ -13,8 +13,10 @@
 //!
 //! The episode ends with success when the true position is within `goal_radius_m` of the goal, with failure on
 //! collision, or with a time-out after `time_limit_s` (constants: [`MetricConstants`](asyncshield_core::metrics::MetricConstants), one place for all of
-//! them). Metrics are taken per tick on the ground truth: CTE against the VLA's latest *generated* intent in
-//! the world frame and clearance of the footprint to the nearest wall or obstacle (core metrics).
+//! them). Metrics are taken per tick on the ground truth: CTE, the distance from the true position to the
+//! VLA intent *in force on the robot* (of the packets delivered so far, the one with the newest anchor,
+//! placed in the world at the true pose of its anchor `t_a`; no reference, and no CTE, before the first
+//! arrives), and clearance of the footprint to the nearest wall or obstacle (core metrics).
 //!
 //! Determinism: an episode is a function of `(scenario, seed)` and the method's sub-goals; the world, the
 //! obstacles' motion, the actuator, the sensors, the VLA and the network each draw from their own stream of
@@ -190,7 +192,48 @@ pub struct Episode {
     hits: Vec<Point>,
     recorder: EpisodeRecorder,
     clearance_m: f64,
-    cte_m: f64,
+    in_force: IntentInForce,
+    cte_m: Option<f64>,
+}
+
+/// The VLA intent in force on the robot, the reference of CTE: of the packets delivered so far, the one with
+/// the newest anchor (a packet older than the intent it would replace is dropped on the robot, DESIGN §4.2),
+/// placed in the world at the true pose of its anchor `t_a` — where the VLA meant the robot to go.
+#[derive(Debug, Clone, Default)]
+struct IntentInForce {
+    /// World paths of the packets on their way, by id.
+    in_flight: Vec<(u64, Vec<Point>)>,
+    /// Anchor and world path of the intent in force.
+    current: Option<(Stamp, Vec<Point>)>,
+}
+
+impl IntentInForce {
+    fn clear(&mut self) {
+        self.in_flight.clear();
+        self.current = None;
+    }
+
+    /// A packet the link will deliver, with its plan's world path (robot at `t_a` first).
+    fn sent(&mut self, id: u64, world_path: &[Point]) {
+        self.in_flight.push((id, world_path.to_vec()));
+    }
+
+    /// Packet `id`, anchored at `anchor`, reached the robot.
+    fn arrived(&mut self, id: u64, anchor: Stamp) {
+        let Some(index) = self.in_flight.iter().position(|(i, _)| *i == id) else {
+            return;
+        };
+        let (_, path) = self.in_flight.swap_remove(index);
+        if self.current.as_ref().is_none_or(|(a, _)| anchor > *a) {
+            self.current = Some((anchor, path));
+        }
+    }
+
+    /// Distance from `position` to the intent in force, m; `None` before the first arrival.
+    fn cte_m(&self, position: Point) -> Option<f64> {
+        let (_, path) = self.current.as_ref()?;
+        distance_to_polyline_m(position, path)
+    }
 }
 
 impl Episode {
@@ -243,7 +286,8 @@ impl Episode {
             hits: Vec::new(),
             recorder: EpisodeRecorder::default(),
             clearance_m: f64::INFINITY,
-            cte_m: 0.0,
+            in_force: IntentInForce::default(),
+            cte_m: None,
         };
         episode.begin_tick();
         Ok(episode)
@@ -268,6 +312,7 @@ impl Episode {
         self.steps = 0;
         self.arrivals.clear();
         self.latest_plan = None;
+        self.in_force.clear();
         self.outcome = None;
         self.recorder = EpisodeRecorder::default();
         self.governor = None;
@@ -338,6 +383,12 @@ impl Episode {
         &self.robot.footprint
     }
 
+    /// The simulated robot: its actuator state, this episode's scaled limits and noise stream (privileged,
+    /// for the oracle, which rolls clones of it forward; never for the methods).
+    pub fn robot(&self) -> &Robot {
+        &self.robot.robot
+    }
+
     /// The odometry of the current tick.
     pub fn odometry(&self) -> &Odometry {
         &self.odometry
@@ -374,8 +425,9 @@ impl Episode {
         self.clearance_m
     }
 
-    /// Distance to the latest generated intent at the current tick, m (0 when metrics are off).
-    pub fn cte_m(&self) -> f64 {
+    /// Distance to the intent in force at the current tick, m (`None` before the first packet arrives and
+    /// when metrics are off).
+    pub fn cte_m(&self) -> Option<f64> {
         self.cte_m
     }
 
@@ -516,6 +568,9 @@ impl Episode {
                 arrival_ns,
                 dropped_by,
             });
+            if let (true, Some(plan), Some(_)) = (self.track_metrics, &plan, arrival_ns) {
+                self.in_force.sent(id, &plan.world_path);
+            }
             self.latest_plan = plan;
         }
         for packet in self.link.deliver(self.now.0) {
@@ -523,6 +578,9 @@ impl Episode {
                 id: packet.id,
                 anchor_ns: packet.anchor.0,
             });
+            if self.track_metrics {
+                self.in_force.arrived(packet.id, packet.anchor);
+            }
             self.arrivals.push(packet);
         }
         let reported = self.robot.robot.odometry();
@@ -535,11 +593,7 @@ impl Episode {
         if self.track_metrics {
             let position = Point::from(truth.translation.vector);
             self.clearance_m = self.world.clearance_m(&self.robot.footprint, &truth);
-            self.cte_m = self
-                .latest_plan
-                .as_ref()
-                .and_then(|plan| distance_to_polyline_m(position, &plan.world_path))
-                .unwrap_or(0.0);
+            self.cte_m = self.in_force.cte_m(position);
         }
     }
 }
@@ -552,6 +606,73 @@ pub fn network_seed(seed: u64) -> u64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// CTE by hand: the VLA at `t_a` = 0 s meant the robot to drive along y = 0 from the origin; the packet
+    /// arrives stale at 0.5 s, when the robot stands at (0.6, 0.3). Until then there is no reference; then
+    /// the reference is that path in the world, wherever the robot is — 0.3 m off it. A newer packet takes
+    /// over, and an older one arriving late (reordered) does not.
+    #[test]
+    fn cte_is_measured_against_the_intent_in_force_in_the_world() {
+        let mut in_force = IntentInForce::default();
+        let along_x = [
+            Point::new(0.0, 0.0),
+            Point::new(1.0, 0.0),
+            Point::new(2.0, 0.0),
+        ];
+        let robot = Point::new(0.6, 0.3);
+        in_force.sent(0, &along_x);
+        assert_eq!(in_force.cte_m(robot), None, "no packet has arrived");
+        in_force.arrived(0, Stamp(0));
+        let cte = in_force.cte_m(robot).unwrap();
+        assert!((cte - 0.3).abs() < 1e-12, "{cte}");
+        // Packet 1 (t_a = 0.3 s: the robot at (0.6, 0.3), heading +y) and packet 2 (t_a = 0.2 s) are sent;
+        // 1 arrives first and is in force, 2 arrives after it and is older, so it is not.
+        let along_y = [Point::new(0.6, 0.3), Point::new(0.6, 1.3)];
+        let elsewhere = [Point::new(5.0, 5.0), Point::new(6.0, 5.0)];
+        in_force.sent(1, &along_y);
+        in_force.sent(2, &elsewhere);
+        in_force.arrived(1, Stamp(300_000_000));
+        in_force.arrived(2, Stamp(200_000_000));
+        let at = Point::new(0.5, 1.0);
+        assert!((in_force.cte_m(at).unwrap() - 0.1).abs() < 1e-12);
+        assert!(in_force.in_flight.is_empty());
+    }
+
+    /// In an episode the reference is the plan of the delivered packet, at the world pose of its `t_a`:
+    /// under a constant 0.5 s delay, no CTE before the first arrival, then the distance to that plan.
+    #[test]
+    fn episode_cte_waits_for_the_first_arrival() {
+        let scenario = Scenario::from_toml_str(
+            "name = \"stale\"\n[world]\nstatic_obstacles = 3\ndynamic_obstacles = 0\n\
+             [network.inline]\ndelay = { kind = \"constant\", value_s = 0.5 }\n",
+            "test",
+            None,
+        )
+        .unwrap();
+        let mut episode = Episode::new(&scenario, 3).unwrap();
+        let first_plan = episode.latest_plan().unwrap().world_path.clone();
+        let mut arrived = false;
+        for _ in 0..20 {
+            // Drive straight on at 0.8 m/s whatever the plan says: the robot leaves the t_a path.
+            episode.execute(Command::Unicycle {
+                v_mps: 0.8,
+                omega_radps: 0.3,
+            });
+            arrived |= episode
+                .events()
+                .iter()
+                .any(|e| matches!(e, PacketEvent::Arrived { id: 0, .. }));
+            let position = Point::from(episode.ground_truth().translation.vector);
+            if !arrived {
+                assert_eq!(episode.cte_m(), None, "tick {}", episode.steps());
+            } else if episode.steps() <= 12 {
+                // Packets 1.. are made at 1/3 s steps and arrive 0.5 s later, from tick 17 on.
+                let expected = distance_to_polyline_m(position, &first_plan).unwrap();
+                assert_eq!(episode.cte_m(), Some(expected), "tick {}", episode.steps());
+            }
+        }
+        assert!(arrived, "the first packet arrives at 0.5 s");
+    }
 
     /// Turning the metrics off must change nothing the robot receives, and skip only plans nobody sees.
     #[test]

@@ -19,19 +19,24 @@ use serde::Serialize;
 use crate::baselines::{MethodId, Models};
 use crate::episode::Episode;
 use crate::scenario::{Scenario, ScenarioError};
-use crate::trace::run_episode;
 
 /// What to evaluate.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct EvalConfig {
     /// Scenario preset names or TOML paths, in column order.
     pub scenarios: Vec<String>,
+    /// `dotted.key=value` overrides applied to every scenario ([`Scenario::load_with`]).
+    pub overrides: Vec<String>,
     /// Methods, in row order.
     pub methods: Vec<MethodId>,
     /// Episodes per method and scenario (`None`: the scenario's `[seeds] episodes`).
     pub episodes: Option<u64>,
-    /// Seed of episode 0 (`None`: the scenario's `[seeds] first`).
+    /// Seed of episode 0 (`None`: the scenario's `[seeds] first`, or `validation_first` on the validation
+    /// split).
     pub seed: Option<u64>,
+    /// Run the validation seeds (`[seeds] validation_first`) instead of the evaluation seeds: everything
+    /// that is tuned or selected is tuned or selected there.
+    pub validation: bool,
     /// Model files.
     pub models: Models,
     /// Worker threads (`None`: one per core). The results do not depend on it.
@@ -191,7 +196,7 @@ pub fn evaluate(
     let scenarios: Vec<Scenario> = config
         .scenarios
         .iter()
-        .map(|s| Scenario::load(s))
+        .map(|s| Scenario::load_with(s, &config.overrides))
         .collect::<Result<_, _>>()?;
     let availability: Vec<(MethodId, Option<String>)> = config
         .methods
@@ -244,7 +249,11 @@ pub fn evaluate(
 
 /// The seeds of `scenario` under `config`.
 pub fn seeds(config: &EvalConfig, scenario: &Scenario) -> std::ops::Range<u64> {
-    let first = config.seed.unwrap_or(scenario.seeds.first);
+    let first = config.seed.unwrap_or(if config.validation {
+        scenario.seeds.validation_first
+    } else {
+        scenario.seeds.first
+    });
     first..first + config.episodes.unwrap_or(scenario.seeds.episodes)
 }
 
@@ -273,7 +282,8 @@ fn evaluate_scenario(
                             || method.build(&config.models),
                             |built, seed| {
                                 let summary = match built {
-                                    Ok(m) => run_episode(scenario, seed, m.as_mut())
+                                    Ok(runner) => method
+                                        .run_episode(runner, scenario, seed)
                                         .map_err(|e| e.to_string()),
                                     Err(e) => Err(e.to_string()),
                                 };
@@ -378,9 +388,11 @@ mod tests {
     fn same_command_twice_gives_identical_tables_whatever_the_thread_count() {
         let config = |threads| EvalConfig {
             scenarios: vec!["paper-eval-mixed".into()],
+            overrides: Vec::new(),
             methods: vec![MethodId::Naive, MethodId::Rtc, MethodId::AsyncShield],
             episodes: Some(3),
             seed: Some(5),
+            validation: false,
             models: Models {
                 asyncshield: "/nonexistent/asyncshield.onnx".into(),
                 ..Models::default()

@@ -86,14 +86,16 @@ pub fn write_figure(
     if methods.is_empty() || seeds.is_empty() {
         return Err(FigureError::Nothing);
     }
-    let loaded =
-        Scenario::load(&scenario.source).map_err(|e| FigureError::Episode(e.to_string()))?;
+    let loaded = Scenario::load_with(&scenario.source, &evaluation.config.overrides)
+        .map_err(|e| FigureError::Episode(e.to_string()))?;
     let mut traces: Vec<EpisodeTrace> = Vec::new();
     for &seed in &seeds {
         for &method in &methods {
             let mut built = method
                 .build(models)
-                .map_err(|e| FigureError::Episode(e.to_string()))?;
+                .map_err(|e| FigureError::Episode(e.to_string()))?
+                .into_method()
+                .ok_or_else(|| FigureError::Episode(format!("{method} has no intent to draw")))?;
             traces.push(
                 record_episode(&loaded, seed, built.as_mut())
                     .map_err(|e| FigureError::Episode(format!("seed {seed}: {e}")))?,

@@ -16,6 +16,7 @@ pub mod grid;
 pub mod lidar;
 pub mod mcap_export;
 pub mod method;
+pub mod oracle;
 pub mod paired;
 pub mod paper;
 pub mod plot;

@@ -94,8 +94,14 @@ pub struct Lidar {
     slacks: Vec<f64>,
     /// Per-scan obstacles, nearest first, with their [`nearest_return_m`] (scratch).
     order: Vec<(f64, usize)>,
+    /// Per-beam index of the obstacle that returned, [`NO_OBSTACLE`] for a wall (scratch of
+    /// [`Lidar::first_hits`]; plain scans leave it alone).
+    hit_ids: Vec<u32>,
     rng: ChaCha8Rng,
 }
+
+/// [`Lidar::first_hits`]'s mark of a beam that no obstacle stopped.
+const NO_OBSTACLE: u32 = u32::MAX;
 
 impl Lidar {
     /// A LiDAR whose noise and dropouts draw from `Stream::Lidar` of `seed`.
@@ -154,6 +160,7 @@ impl Lidar {
             scratch: vec![0.0; config.beams],
             slacks: Vec::new(),
             order: Vec::new(),
+            hit_ids: vec![NO_OBSTACLE; config.beams],
             rng: stream(seed, Stream::Lidar),
             config,
         })
@@ -205,7 +212,7 @@ impl Lidar {
     pub fn scan(&mut self, world: &World, base: &Pose, ranges: &mut [f32]) {
         assert_eq!(ranges.len(), self.config.beams, "one range per beam");
         let laser = base * self.mount;
-        self.trace(world, &laser);
+        self.trace::<false>(world, &laser);
         let range_max = self.config.range_max_m;
         let noisy = self.config.noise_std_m > 0.0;
         let dropouts = self.config.dropout_probability > 0.0;
@@ -225,8 +232,26 @@ impl Lidar {
         }
     }
 
-    /// Exact ranges (no noise, no range limit) from the laser pose into `self.scratch`.
-    fn trace(&mut self, world: &World, laser: &Pose) {
+    /// Which obstacles some beam sees first, within `range_max_m` of the laser at `base`: `seen[i]` is set
+    /// for every obstacle `i` of `world.obstacles()` that stops at least one beam before anything else
+    /// does (walls and other obstacles occlude). Exact geometry, no noise, no dropouts, no random draw.
+    /// `seen` is resized to the obstacle count and cleared first.
+    pub fn first_hits(&mut self, world: &World, base: &Pose, seen: &mut Vec<bool>) {
+        seen.clear();
+        seen.resize(world.obstacles().len(), false);
+        let laser = base * self.mount;
+        self.trace::<true>(world, &laser);
+        for (&range, &id) in self.scratch.iter().zip(&self.hit_ids) {
+            if id != NO_OBSTACLE && range <= self.config.range_max_m {
+                seen[id as usize] = true;
+            }
+        }
+    }
+
+    /// Exact ranges (no noise, no range limit) from the laser pose into `self.scratch`; with `IDS`, also
+    /// which obstacle returned each beam, into `self.hit_ids` (a separate instance of the hot loop, so the
+    /// plain scan pays nothing for it).
+    fn trace<const IDS: bool>(&mut self, world: &World, laser: &Pose) {
         let (ox, oy) = (laser.translation.x, laser.translation.y);
         let yaw = laser.rotation.angle();
         let (c, s) = (yaw.cos(), yaw.sin());
@@ -240,6 +265,9 @@ impl Lidar {
             let dir = (c * dx - s * dy, s * dx + c * dy);
             *world_dir = dir;
             *range = bounds.ray_exit(ox, oy, dir.0, dir.1);
+        }
+        if IDS {
+            self.hit_ids.fill(NO_OBSTACLE);
         }
         let range_max = self.config.range_max_m;
         // Nearest obstacles first, so that a beam already stopped closer than a part can reach skips that
@@ -293,6 +321,9 @@ impl Lidar {
                     let (dx, dy) = self.world_directions[beam];
                     if let Some(t) = fan.entry(dx, dy, self.scratch[beam]) {
                         self.scratch[beam] = t;
+                        if IDS {
+                            self.hit_ids[beam] = index as u32;
+                        }
                     }
                 }
             }

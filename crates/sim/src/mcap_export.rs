@@ -390,5 +390,5 @@ const COMMAND_SCHEMA: &str = concat!(
 const METRICS_SCHEMA: &str = concat!(
     r#"{"title":"asyncshield.StepMetrics","description":"Ground-truth footprint clearance and distance to the "#,
     r#"latest generated intent","type":"object","properties":{"timestamp":{"type":"object"},"#,
-    r#""clearance_m":{"type":"number"},"cte_m":{"type":"number"}}}"#
+    r#""clearance_m":{"type":"number"},"cte_m":{"type":["number","null"]}}}"#
 );

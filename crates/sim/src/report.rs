@@ -10,6 +10,9 @@
 //! - **Paired with AsyncShield** (beyond the paper): on each Table I/II scenario, AsyncShield (Full) against
 //!   every other method seed by seed — the seeds only one of the two solved, and the exact McNemar p-value
 //!   ([`crate::paired`]).
+//! - **Reference methods and solvability** (beyond the paper): the oracle (the ceiling) and the blind fresh
+//!   follower (the VLA alone) beside every method, each method's SR over all seeds and over the seeds the
+//!   oracle solved.
 //!
 //! Scenarios named in the paper's Table III go to Table III; every other scenario is a column group of
 //! Tables I and II. Under each of our rows is the paper's, where the paper has one ([`crate::paper`]).
@@ -180,8 +183,84 @@ pub struct Report {
     pub table_iii: Vec<TableColumn>,
     /// AsyncShield against the others, seed by seed, on the scenarios of Tables I and II.
     pub paired: Vec<PairedColumn>,
+    /// Every method's SR over all seeds and over the oracle-solved ones, on the scenarios of Tables I and II.
+    pub solvability: Vec<SolvabilityColumn>,
     /// `asyncshield.trained_radius_m` of the AsyncShield model, m.
     pub trained_radius_m: Option<f64>,
+}
+
+/// One method's success over all seeds and over the oracle-solved ones.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct SolvabilityRow {
+    /// Which method.
+    pub method: MethodId,
+    /// Its label.
+    pub label: &'static str,
+    /// SR over every seed it ran, %.
+    pub sr_pct: f64,
+    /// Collisions, %.
+    pub collision_pct: f64,
+    /// SR over the seeds the oracle solved, % (`None` when the oracle did not run or solved none).
+    pub solvable_sr_pct: Option<f64>,
+}
+
+/// The solvability rows of one scenario.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct SolvabilityColumn {
+    /// Scenario name.
+    pub scenario: String,
+    /// Seeds the oracle solved, and the seeds it ran (`None` when it did not run).
+    pub oracle_solved: Option<(usize, usize)>,
+    /// Every method that ran, in request order.
+    pub rows: Vec<SolvabilityRow>,
+}
+
+fn solvability_column(scenario: &ScenarioResult) -> SolvabilityColumn {
+    let oracle = scenario
+        .method(MethodId::Oracle)
+        .map(|m| successes_by_seed(&m.status))
+        .filter(|by_seed| !by_seed.is_empty());
+    let solvable: Option<Vec<u64>> = oracle.as_ref().map(|by_seed| {
+        by_seed
+            .iter()
+            .filter(|(_, solved)| **solved)
+            .map(|(seed, _)| *seed)
+            .collect()
+    });
+    let percent = |count: usize, total: usize| 100.0 * count as f64 / total.max(1) as f64;
+    let rows = scenario
+        .methods
+        .iter()
+        .filter_map(|m| {
+            let episodes = m.status.summaries();
+            if episodes.is_empty() {
+                return None;
+            }
+            let count = |outcome| episodes.iter().filter(|e| e.outcome == outcome).count();
+            let by_seed = successes_by_seed(&m.status);
+            let solvable_sr_pct = solvable.as_ref().filter(|s| !s.is_empty()).map(|seeds| {
+                let solved = seeds
+                    .iter()
+                    .filter(|s| by_seed.get(s) == Some(&true))
+                    .count();
+                percent(solved, seeds.len())
+            });
+            Some(SolvabilityRow {
+                method: m.method,
+                label: m.label,
+                sr_pct: percent(count(Outcome::Success), episodes.len()),
+                collision_pct: percent(count(Outcome::Collision), episodes.len()),
+                solvable_sr_pct,
+            })
+        })
+        .collect();
+    SolvabilityColumn {
+        scenario: scenario.name.clone(),
+        oracle_solved: solvable
+            .zip(oracle)
+            .map(|(solvable, all)| (solvable.len(), all.len())),
+        rows,
+    }
 }
 
 fn column(
@@ -264,7 +343,7 @@ fn paired_column(scenario: &ScenarioResult) -> PairedColumn {
         scenario
             .methods
             .iter()
-            .filter(|m| m.method != MethodId::AsyncShield)
+            .filter(|m| m.method != MethodId::AsyncShield && !m.method.is_reference())
             .filter_map(|m| {
                 let other = successes_by_seed(&m.status);
                 (!other.is_empty()).then(|| PairedRow {
@@ -315,6 +394,11 @@ impl Report {
                 .map(|s| paired_column(s))
                 .filter(|c| !c.rows.is_empty())
                 .collect(),
+            solvability: profiles
+                .iter()
+                .map(|s| solvability_column(s))
+                .filter(|c| !c.rows.is_empty())
+                .collect(),
             trained_radius_m: t,
         }
     }
@@ -322,12 +406,14 @@ impl Report {
     /// Table I as Markdown.
     pub fn table_i_markdown(&self) -> String {
         let mut md = String::from("## Table I — main comparison\n\n");
-        md += "SR with its Wilson 95 % interval; CTE episode-weighted; RER pooled over all steps; TTG on the \
-               shared-success set (episodes every Table I method that ran solved).\n\n";
+        md += "SR with its Wilson 95 % interval; CTE episode-weighted, the distance to the VLA intent in force \
+               on the robot placed at the true pose of its anchor; RER pooled over all steps; TTG on the \
+               shared-success set (episodes every Table I method that ran solved), and each method's own \
+               median TTG over its own successes.\n\n";
         grid(
             &mut md,
             &self.table_i,
-            &["SR %", "CTE m", "RER %", "TTG s"],
+            &["SR %", "CTE m", "RER %", "TTG s", "own median TTG s"],
             |m, p| {
                 [
                     (m.map(sr_cell), p.map(|p| format!("{:.1}", p.sr_pct))),
@@ -342,6 +428,14 @@ impl Report {
                     (
                         m.map(|m| m.core.ttg_s.map_or("—".into(), |v| format!("{v:.2}"))),
                         p.and_then(|p| p.ttg_s).map(|v| format!("{v:.2}")),
+                    ),
+                    (
+                        m.map(|m| {
+                            m.core
+                                .own_median_ttg_s
+                                .map_or("—".into(), |v| format!("{v:.2}"))
+                        }),
+                        None,
                     ),
                 ]
             },
@@ -461,6 +555,69 @@ impl Report {
                         );
                     }
                     None => md += " — |",
+                }
+            }
+            md.push('\n');
+        }
+        md
+    }
+
+    /// The reference methods and every method's SR on the oracle-solvable seeds, as Markdown.
+    pub fn solvability_markdown(&self) -> String {
+        let mut md = String::from("## Reference methods and oracle-solvable seeds\n\n");
+        md += "The oracle knows the obstacles' future and commands the actuator: a seed it solves is \
+               solvable. The blind fresh follower tracks zero-latency intents without LiDAR: how safe the \
+               emulated VLA is on its own. Every method's SR over all seeds and over the seeds the oracle \
+               solved.\n\n";
+        if self.solvability.is_empty() {
+            md += "Nothing ran.\n";
+            return md;
+        }
+        for c in &self.solvability {
+            match c.oracle_solved {
+                Some((solved, ran)) => {
+                    let _ = writeln!(
+                        md,
+                        "- `{}`: the oracle solves {solved}/{ran} seeds",
+                        c.scenario
+                    );
+                }
+                None => {
+                    let _ = writeln!(md, "- `{}`: the oracle did not run", c.scenario);
+                }
+            }
+        }
+        md += "\n| Method |";
+        for c in &self.solvability {
+            let _ = write!(
+                md,
+                " {0} SR % | {0} collisions % | {0} SR on solvable % |",
+                c.scenario
+            );
+        }
+        md += "\n|---|";
+        md += &"---|---|---|".repeat(self.solvability.len());
+        md.push('\n');
+        let mut methods: Vec<(MethodId, &str)> = Vec::new();
+        for row in self.solvability.iter().flat_map(|c| &c.rows) {
+            if !methods.iter().any(|(m, _)| *m == row.method) {
+                methods.push((row.method, row.label));
+            }
+        }
+        for (method, label) in methods {
+            let _ = write!(md, "| {label} |");
+            for c in &self.solvability {
+                match c.rows.iter().find(|r| r.method == method) {
+                    Some(r) => {
+                        let solvable =
+                            r.solvable_sr_pct.map_or("—".into(), |v| format!("{v:.1}"));
+                        let _ = write!(
+                            md,
+                            " {:.1} | {:.1} | {solvable} |",
+                            r.sr_pct, r.collision_pct
+                        );
+                    }
+                    None => md += " — | — | — |",
                 }
             }
             md.push('\n');
@@ -643,8 +800,8 @@ pub fn episodes_csv(evaluation: &Evaluation) -> String {
     csv
 }
 
-/// Writes `table1.md`, `table2.md`, `table3.md`, `tables.md` (all three), `results.json` and `episodes.csv`
-/// into `dir` (created if needed) and returns their paths.
+/// Writes `table1.md`, `table2.md`, `table3.md`, `paired.md`, `solvability.md`, `tables.md` (all of them),
+/// `results.json` and `episodes.csv` into `dir` (created if needed) and returns their paths.
 ///
 /// # Errors
 /// The I/O error, with the file it concerns.
@@ -655,18 +812,20 @@ pub fn write(evaluation: &Evaluation, dir: &Path) -> Result<Vec<PathBuf>, std::i
     };
     std::fs::create_dir_all(dir).map_err(with_path(dir))?;
     let report = Report::new(evaluation);
-    let (t1, t2, t3, paired) = (
+    let (t1, t2, t3, paired, solvability) = (
         report.table_i_markdown(),
         report.table_ii_markdown(),
         report.table_iii_markdown(),
         report.paired_markdown(),
+        report.solvability_markdown(),
     );
-    let all = format!("{t1}\n{t2}\n{t3}\n{paired}");
+    let all = format!("{t1}\n{t2}\n{t3}\n{paired}\n{solvability}");
     let files = [
         ("table1.md", t1),
         ("table2.md", t2),
         ("table3.md", t3),
         ("paired.md", paired),
+        ("solvability.md", solvability),
         ("tables.md", all),
         ("results.json", report.to_json()),
         ("episodes.csv", episodes_csv(evaluation)),
@@ -746,9 +905,11 @@ mod tests {
         Evaluation {
             config: EvalConfig {
                 scenarios: vec!["paper-eval-mixed".into()],
+                overrides: Vec::new(),
                 methods: vec![MethodId::Rtc, MethodId::Naive, MethodId::A2c2],
                 episodes: Some(3),
                 seed: Some(0),
+                validation: false,
                 models,
                 threads: None,
             },

@@ -18,9 +18,10 @@ use crate::robot::{ActuatorRanges, OdometryConfig, RobotError};
 use crate::vla::VlaConfig;
 use crate::world::{WorldConfig, WorldError};
 
-/// The shipped presets, by name: the paper's training and evaluation setups and the four cross-embodiment
-/// variants of Table III (the evaluation setup under the mixed profile, with the Doggo and Racecar bodies).
-pub const PRESETS: [(&str, &str); 7] = [
+/// The shipped presets, by name: the paper's training and evaluation setups, the four cross-embodiment
+/// variants of Table III (the evaluation setup under the mixed profile, with the Doggo and Racecar bodies),
+/// and the three stress presets that read the paper's obstacle size literally.
+pub const PRESETS: [(&str, &str); 10] = [
     ("paper-train", include_str!("../scenarios/paper-train.toml")),
     (
         "paper-eval-ideal",
@@ -45,6 +46,18 @@ pub const PRESETS: [(&str, &str); 7] = [
     (
         "paper-eval-racecar-b",
         include_str!("../scenarios/paper-eval-racecar-b.toml"),
+    ),
+    (
+        "paper-literal-train",
+        include_str!("../scenarios/paper-literal-train.toml"),
+    ),
+    (
+        "paper-literal-eval-ideal",
+        include_str!("../scenarios/paper-literal-eval-ideal.toml"),
+    ),
+    (
+        "paper-literal-eval-mixed",
+        include_str!("../scenarios/paper-literal-eval-mixed.toml"),
     ),
 ];
 
@@ -99,6 +112,14 @@ pub enum ScenarioError {
         /// The key and the reason.
         source: InvalidKey,
     },
+    /// A `--set` override is malformed.
+    #[error("override `{assignment}`: {reason}")]
+    Override {
+        /// The override as given.
+        assignment: String,
+        /// What is wrong with it.
+        reason: String,
+    },
     /// The network profile could not be loaded.
     #[error("scenario {origin}: network profile: {source}")]
     Network {
@@ -122,7 +143,11 @@ pub struct NetworkSection {
     pub inline: Option<Profile>,
 }
 
-/// `[seeds]`: which episodes the scenario means. Episode `k` (from 0) uses seed `first + k`.
+/// `[seeds]`: which episodes the scenario means. Episode `k` (from 0) uses seed `first + k`; on the
+/// validation split, `validation_first + k`.
+///
+/// The two splits keep tuning honest: presets, hyperparameters and models are chosen on validation seeds
+/// only, and the evaluation seeds are used for nothing but the reported tables.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Seeds {
@@ -130,6 +155,9 @@ pub struct Seeds {
     pub first: u64,
     /// Number of episodes of a full run (paper: 600 per method and profile).
     pub episodes: u64,
+    /// Seed of the first validation episode; `validation_first..validation_first + episodes` must not
+    /// overlap `first..first + episodes`.
+    pub validation_first: u64,
 }
 
 impl Default for Seeds {
@@ -137,6 +165,7 @@ impl Default for Seeds {
         Self {
             first: 0,
             episodes: 600,
+            validation_first: 10_000,
         }
     }
 }
@@ -223,14 +252,49 @@ impl Scenario {
     /// # Errors
     /// [`ScenarioError`] when the name is unknown or the file is unreadable or invalid.
     pub fn load(name_or_path: &str) -> Result<Self, ScenarioError> {
-        if PRESETS.iter().any(|(n, _)| *n == name_or_path) {
-            return Self::preset(name_or_path);
+        Self::load_with(name_or_path, &[])
+    }
+
+    /// [`Self::load`] with `overrides` applied to the TOML before it is validated, in order: each
+    /// `dotted.key=value` with `value` in TOML syntax (`world.dynamic_yield_to_robot=false`,
+    /// `vla.camera_fov_deg=120.0`, `world.equivalent_radius_m=[0.2, 2.0]`). How a calibration sweep varies
+    /// one knob of a preset without copying it.
+    ///
+    /// # Errors
+    /// [`ScenarioError`] when the name is unknown, the file is unreadable, an override is malformed
+    /// ([`ScenarioError::Override`]) or the result is invalid (an unknown key is named as usual).
+    pub fn load_with(name_or_path: &str, overrides: &[String]) -> Result<Self, ScenarioError> {
+        let (text, base_dir) = match PRESETS.iter().find(|(n, _)| *n == name_or_path) {
+            Some((_, text)) => ((*text).to_owned(), None),
+            None => {
+                let path = Path::new(name_or_path);
+                if !path.exists() {
+                    return Err(ScenarioError::Unknown(name_or_path.to_owned()));
+                }
+                let text = std::fs::read_to_string(path).map_err(|source| ScenarioError::Read {
+                    path: path.display().to_string(),
+                    source,
+                })?;
+                (text, path.parent())
+            }
+        };
+        if overrides.is_empty() {
+            return Self::from_toml_str(&text, name_or_path, base_dir);
         }
-        let path = Path::new(name_or_path);
-        if !path.exists() {
-            return Err(ScenarioError::Unknown(name_or_path.to_owned()));
+        let mut table: toml::Table =
+            toml::from_str(&text).map_err(|source| ScenarioError::Parse {
+                origin: name_or_path.to_owned(),
+                source: Box::new(source),
+            })?;
+        for assignment in overrides {
+            apply_override(&mut table, assignment).map_err(|reason| ScenarioError::Override {
+                assignment: assignment.clone(),
+                reason,
+            })?;
         }
-        Self::from_toml_path(path)
+        let origin = format!("{name_or_path} with {}", overrides.join(", "));
+        let text = toml::to_string(&table).expect("a TOML table serialises");
+        Self::from_toml_str(&text, &origin, base_dir)
     }
 
     /// A scenario file.
@@ -314,6 +378,17 @@ impl Scenario {
             )));
         }
         file.episode.validate().map_err(invalid)?;
+        let seeds = file.seeds;
+        let (evaluation, validation) = (
+            seeds.first..seeds.first.saturating_add(seeds.episodes),
+            seeds.validation_first..seeds.validation_first.saturating_add(seeds.episodes),
+        );
+        if evaluation.start < validation.end && validation.start < evaluation.end {
+            return Err(invalid(InvalidKey::new(
+                "seeds.validation_first",
+                "the validation seeds must not overlap the evaluation seeds",
+            )));
+        }
         validate_metrics(&file.metrics).map_err(invalid)?;
         Ok(Self {
             name: file.name,
@@ -347,10 +422,37 @@ impl Scenario {
         self.seeds.first.wrapping_add(index)
     }
 
+    /// The seed of validation episode `index` (0-based) of this scenario.
+    pub fn validation_seed(&self, index: u64) -> u64 {
+        self.seeds.validation_first.wrapping_add(index)
+    }
+
     /// The resolved scenario as TOML-like JSON (recorded in MCAP headers and reports).
     pub fn to_json(&self) -> String {
         serde_json::to_string(self).expect("scenarios serialise")
     }
+}
+
+/// Sets `dotted.key=value` in `table`, creating the tables on the way; the reason when it is malformed.
+fn apply_override(table: &mut toml::Table, assignment: &str) -> Result<(), String> {
+    let (key, value) = assignment
+        .split_once('=')
+        .ok_or_else(|| "expected `dotted.key=value`".to_owned())?;
+    let value: toml::Table = toml::from_str(&format!("value = {}", value.trim()))
+        .map_err(|e| format!("the value is not TOML: {}", e.message()))?;
+    let value = value["value"].clone();
+    let mut path: Vec<&str> = key.trim().split('.').collect();
+    let last = path.pop().filter(|k| !k.is_empty()).ok_or("empty key")?;
+    let mut current = table;
+    for part in path {
+        current = current
+            .entry(part)
+            .or_insert_with(|| toml::Value::Table(toml::Table::new()))
+            .as_table_mut()
+            .ok_or_else(|| format!("`{part}` is not a table"))?;
+    }
+    current.insert(last.to_owned(), value);
+    Ok(())
 }
 
 fn validate_metrics(m: &MetricConstants) -> Result<(), InvalidKey> {
@@ -401,6 +503,47 @@ mod tests {
             assert_eq!(eval.network, Profile::preset(profile).unwrap());
             assert_eq!(eval.seeds.episodes, 600);
         }
+        // The size ruling: equal-area radius U(0.1, 1.0) m; the literal reading only in the stress presets,
+        // which differ from their paper preset in nothing else.
+        for name in Scenario::preset_names() {
+            let scenario = Scenario::preset(name).unwrap();
+            let expected = if name.starts_with("paper-literal-") {
+                [0.2, 2.0]
+            } else {
+                [0.1, 1.0]
+            };
+            assert_eq!(scenario.world.equivalent_radius_m, expected, "{name}");
+            // The calibrated, frozen yielding (README#calibration): turn away 5 cm before touching.
+            assert_eq!(
+                (
+                    scenario.world.dynamic_yield_to_robot,
+                    scenario.world.dynamic_yield_distance_m
+                ),
+                (true, 0.05),
+                "{name}"
+            );
+            if let Some(base) = name.strip_prefix("paper-literal-") {
+                let mut paper = Scenario::preset(&format!("paper-{base}")).unwrap();
+                paper.world.equivalent_radius_m = expected;
+                assert_eq!(
+                    (
+                        paper.world,
+                        paper.vla,
+                        paper.network,
+                        paper.actuator,
+                        paper.seeds
+                    ),
+                    (
+                        scenario.world,
+                        scenario.vla,
+                        scenario.network,
+                        scenario.actuator,
+                        scenario.seeds
+                    ),
+                    "{name}"
+                );
+            }
+        }
     }
 
     #[test]
@@ -432,16 +575,63 @@ mod tests {
     }
 
     #[test]
+    fn validation_seeds_never_overlap_evaluation_seeds() {
+        for name in Scenario::preset_names() {
+            let s = Scenario::preset(name).unwrap();
+            let last = s.validation_seed(s.seeds.episodes - 1);
+            assert!(
+                last < s.seeds.first || s.validation_seed(0) >= s.episode_seed(s.seeds.episodes)
+            );
+        }
+        let text =
+            "name = \"x\"\n[network]\nprofile = \"ideal\"\n[seeds]\nvalidation_first = 599\n";
+        let err = Scenario::from_toml_str(text, "test", None)
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("seeds.validation_first"), "{err}");
+    }
+
+    #[test]
     fn a_world_the_cloud_cannot_plan_in_is_refused() {
         let text =
-            "name = \"x\"\n[network]\nprofile = \"ideal\"\n[world]\nfeasibility_margin_m = 0.2\n";
+            "name = \"x\"\n[network]\nprofile = \"ideal\"\n[world]\nfeasibility_margin_m = 0.08\n";
         let err = Scenario::from_toml_str(text, "test", None)
             .unwrap_err()
             .to_string();
         assert!(err.contains("world.feasibility_margin_m"), "{err}");
-        let text = "name = \"x\"\n[network]\nprofile = \"ideal\"\n[world]\nfeasibility_margin_m = 0.2\n\
-                    [vla]\nmargin_m = 0.2\n";
+        let text = "name = \"x\"\n[network]\nprofile = \"ideal\"\n[world]\nfeasibility_margin_m = 0.08\n\
+                    [vla]\nmargin_m = 0.08\n";
         assert!(Scenario::from_toml_str(text, "test", None).is_ok());
+    }
+
+    #[test]
+    fn overrides_change_one_key_and_are_checked_like_the_file() {
+        let set = |o: &[&str]| {
+            let overrides: Vec<String> = o.iter().map(|s| (*s).to_owned()).collect();
+            Scenario::load_with("paper-eval-ideal", &overrides)
+        };
+        let base = Scenario::preset("paper-eval-ideal").unwrap();
+        let s = set(&[
+            "world.dynamic_yield_to_robot=false",
+            "vla.camera_fov_deg = 120.0",
+        ])
+        .unwrap();
+        assert!(!s.world.dynamic_yield_to_robot && s.vla.camera_fov_deg == 120.0);
+        assert_eq!((s.network, s.seeds), (base.network, base.seeds));
+        let err = set(&["world.dynamic_yeld_to_robot=false"])
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("dynamic_yeld_to_robot"), "{err}");
+        let err = set(&["vla.rate_hz=0.0"]).unwrap_err().to_string();
+        assert!(err.contains("vla.rate_hz"), "{err}");
+        assert!(matches!(
+            set(&["no_equals"]),
+            Err(ScenarioError::Override { .. })
+        ));
+        assert!(matches!(
+            set(&["world.size_m=[1"]),
+            Err(ScenarioError::Override { .. })
+        ));
     }
 
     #[test]

@@ -68,8 +68,8 @@ pub struct StepRecord {
     pub command: TwistRecord,
     /// Footprint clearance to the nearest wall or obstacle, m.
     pub clearance_m: f64,
-    /// Distance to the latest generated intent, m.
-    pub cte_m: f64,
+    /// Distance to the VLA intent in force on the robot, m (`None` before the first packet arrived).
+    pub cte_m: Option<f64>,
     /// Id of the latest generated plan ([`EpisodeTrace::plans`]).
     pub generated_intent: Option<u64>,
     /// The path the method follows after this tick, in the world frame (through the true pose).

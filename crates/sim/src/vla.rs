@@ -1,22 +1,34 @@
-//! The VLA emulator: the "cloud" that turns what the robot sees at `t_a` into waypoints in the `t_a` ego frame.
+//! The VLA emulator: the "cloud" that turns what the robot's camera sees at `t_a` into waypoints in the
+//! `t_a` ego frame.
 //!
 //! A real cloud VLA looks at a camera frame taken at `t_a`, thinks, and answers with local waypoints relative to
 //! where the robot stood at `t_a`, echoing the odometry stamp of that frame. The emulator does the same with a
-//! planner instead of a network: every `1/rate_hz` seconds it takes the robot's true pose and every obstacle
-//! *as they are at `t_a`*, plans towards the goal on an inflated occupancy grid, shortcuts the grid path,
+//! planner instead of a network: every `1/rate_hz` seconds it looks through a forward camera from the robot's
+//! true pose (field of view `camera_fov_deg`, range `camera_range_m`, occlusion by a ray cast of the LiDAR
+//! code), plans towards the goal on an inflated occupancy grid around what it knows, shortcuts the grid path,
 //! resamples it at `spacing_m` up to `horizon_m`, optionally adds noise or an intent error, and stamps the
-//! packet `t_a`. The packet then crosses a netem link. The plan keeps `margin_m` from everything at `t_a`; it
-//! turns stale because the robot and the obstacles move on while it travels.
+//! packet `t_a`. The packet then crosses a netem link.
+//!
+//! What it knows — the choices that make it a camera model rather than a planner with ground truth:
+//! - **Static layout: known in advance**, as a VLA deployed in a building it knows (a map, a prior from
+//!   earlier visits). Walls and static obstacles are not what latency breaks — a stale plan is wrong about
+//!   *where the robot is*, and executing it in the wrong frame still drives into them — and knowing them lets
+//!   every plan be a short receding-horizon search over one static cost-to-goal field per episode.
+//! - **Dynamic obstacles: only as the camera saw them at `t_a`**: an obstacle enters a plan only when some
+//!   camera ray reaches it first, and only at its `t_a` pose; there is no motion model and no memory of
+//!   earlier frames. Obstacles behind the robot, beside it, beyond the range or behind anything else are not
+//!   in the plan.
+//! - **Clearance**: the robot's circumscribed radius plus `margin_m` (0.1 m), never the edge's `R_safe`:
+//!   keeping the robot safe is the edge's job.
 //!
 //! The camera sees the true world, so planning uses the ground-truth pose; odometry drift enters only on the
 //! robot side, through re-projection with odometry poses (as on the real robot).
 //!
-//! Planning must be cheap because it runs inside the training loop (≈ 50 k steps/s per core): a static
-//! cost-to-goal field (Dijkstra from the goal over the static grid) is computed once per episode, and each
-//! plan is a small A* from the robot with that field as its (exact-for-static) heuristic. Dynamic obstacles
-//! are checked lazily, per visited cell, instead of being rasterised. The search stops once it is
-//! `horizon_m` beyond the robot (receding horizon: the field stands in for the rest of the way) or at the
-//! goal.
+//! Planning must be cheap because it runs inside the training loop: the static cost-to-goal field (Dijkstra
+//! from the goal over the static grid) is computed once per episode, and each plan is a small A* from the
+//! robot with that field as its (exact-for-static) heuristic. Seen dynamic obstacles are checked lazily, per
+//! visited cell, instead of being rasterised. The search stops once it is `horizon_m` beyond the robot
+//! (receding horizon: the field stands in for the rest of the way) or at the goal.
 
 use std::cmp::Reverse;
 use std::collections::{BinaryHeap, VecDeque};
@@ -29,6 +41,7 @@ use rand_distr::StandardNormal;
 use serde::{Deserialize, Serialize};
 
 use crate::grid::OccupancyGrid;
+use crate::lidar::{Lidar, LidarConfig};
 use crate::rng::{Stream, stream};
 use crate::scenario::InvalidKey;
 use crate::world::World;
@@ -49,12 +62,20 @@ pub struct VlaConfig {
     pub spacing_m: f64,
     /// Cell size of the planning grid, m.
     pub grid_resolution_m: f64,
-    /// Clearance the plan keeps beyond the robot's circumscribed radius, m. Must exceed half a cell diagonal
-    /// so that free cells guarantee a collision-free path (cells are tested at their centres). 0.3 m is the
-    /// cost's `R_safe` (paper Eq. 5): a fresh intent tracked exactly costs nothing, so every cost the adapter
-    /// pays comes from staleness or its own choices (measured on `paper-eval-ideal`, 100 episodes: pure
-    /// pursuit's RER falls from 7.6 % at 0.1 m to 4.1 % at 0.3 m, SR 36 % → 35 %).
+    /// Clearance the plan keeps beyond the robot's circumscribed radius, m: the small margin a navigation
+    /// model leaves, not the edge's `R_safe` (keeping the robot safe is the edge's job). Must exceed half a
+    /// cell diagonal so that free cells guarantee a collision-free path (cells are tested at their centres).
     pub margin_m: f64,
+    /// Horizontal field of view of the forward camera, degrees. 90° is the horizontal field of view of the
+    /// Habitat RGB camera that NaVid / Uni-NaVid-style navigation VLAs (the family of the paper's SocialNav,
+    /// TrackVLA and Nav-R²) are trained and evaluated with, and of common wide RGB-D heads.
+    pub camera_fov_deg: f64,
+    /// How far the camera perceives an obstacle, m: the useful depth range of an indoor RGB-D camera; the
+    /// plan's horizon (`horizon_m`) lies well inside it.
+    pub camera_range_m: f64,
+    /// Rays cast across the field of view to decide what the camera sees (occlusion): an obstacle is seen
+    /// when at least one ray reaches it before anything else.
+    pub camera_rays: usize,
     /// The search never leaves this disc around the robot, m.
     pub search_radius_m: f64,
     /// Cell expansions per plan before the best partial path is taken.
@@ -75,7 +96,10 @@ impl Default for VlaConfig {
             horizon_m: 2.5,
             spacing_m: 0.25,
             grid_resolution_m: 0.1,
-            margin_m: 0.3,
+            margin_m: 0.1,
+            camera_fov_deg: 90.0,
+            camera_range_m: 5.0,
+            camera_rays: 180,
             search_radius_m: 4.0,
             max_expansions: 4000,
             waypoint_noise_m: 0.0,
@@ -121,6 +145,19 @@ impl VlaConfig {
                 "must be at least half a grid cell diagonal",
             ));
         }
+        if !(self.camera_fov_deg.is_finite()
+            && self.camera_fov_deg > 0.0
+            && self.camera_fov_deg <= 360.0)
+        {
+            return Err(InvalidKey::new("vla.camera_fov_deg", "must be in (0, 360]"));
+        }
+        positive("camera_range_m", self.camera_range_m)?;
+        if !(1..=asyncshield_core::scan::MAX_BEAMS).contains(&self.camera_rays) {
+            return Err(InvalidKey::new(
+                "vla.camera_rays",
+                "must be between 1 and 65536",
+            ));
+        }
         positive("search_radius_m", self.search_radius_m)?;
         if self.search_radius_m < self.horizon_m {
             return Err(InvalidKey::new(
@@ -144,6 +181,21 @@ impl VlaConfig {
     /// Time between two captures, ns.
     pub fn period_ns(&self) -> i64 {
         (1e9 / self.rate_hz).round() as i64
+    }
+
+    /// The camera as an exact, noise-free planar ray caster at the base origin, looking forward.
+    fn camera(&self) -> Lidar {
+        let config = LidarConfig {
+            beams: self.camera_rays,
+            fov_rad: self.camera_fov_deg.to_radians(),
+            range_min_m: 0.0,
+            range_max_m: self.camera_range_m,
+            noise_std_m: 0.0,
+            dropout_probability: 0.0,
+            ..LidarConfig::default()
+        };
+        // Validated above; the seed is unused because `first_hits` draws no random numbers.
+        Lidar::new(config, 0).expect("a validated camera configuration is a valid ray caster")
     }
 }
 
@@ -336,6 +388,9 @@ pub struct VlaEmulator {
     /// The static field's queue: [`field_entry`]s reached by a straight step, then by a diagonal one.
     field_queues: [VecDeque<u64>; 2],
     nearby: Vec<Nearby>,
+    /// The forward camera, and which obstacles it saw at the current plan's `t_a`.
+    camera: Lidar,
+    seen: Vec<bool>,
     cell_path: Vec<u32>,
     raw: Vec<Point>,
     smooth: Vec<Point>,
@@ -372,6 +427,8 @@ impl VlaEmulator {
             open: BinaryHeap::new(),
             field_queues: Default::default(),
             nearby: Vec::new(),
+            camera: config.camera(),
+            seen: Vec::new(),
             cell_path: Vec::new(),
             raw: Vec::new(),
             smooth: Vec::new(),
@@ -416,6 +473,12 @@ impl VlaEmulator {
     /// The configuration in use.
     pub fn config(&self) -> &VlaConfig {
         &self.config
+    }
+
+    /// What the latest plan knew, per obstacle of the world (`world.obstacles()` order): every static
+    /// obstacle, and the dynamic ones the camera saw at its `t_a`. Empty before the first plan.
+    pub fn known(&self) -> &[bool] {
+        &self.seen
     }
 
     /// Whether a capture is due at `now` (the first one is at time zero).
@@ -499,14 +562,20 @@ impl VlaEmulator {
         };
         let inflation_m = self.robot_radius_m + self.config.margin_m;
         let reach_m = self.config.search_radius_m + inflation_m;
+        // What the camera sees now, at `t_a`; static obstacles are known anyway (see the module doc).
+        self.camera.first_hits(world, robot, &mut self.seen);
+        for (seen, obstacle) in self.seen.iter_mut().zip(world.obstacles()) {
+            *seen |= !obstacle.is_dynamic();
+        }
         self.nearby.clear();
         let resolution_m = self.resolution_m;
         let (width, height) = (self.width, self.height);
+        let seen = &self.seen;
         self.nearby
             .extend(world.obstacles().iter().enumerate().filter_map(|(i, o)| {
                 let c = Point::from(o.pose().translation.vector);
-                (o.is_dynamic() && (c - start).norm() <= reach_m + o.bounding_radius_m()).then(
-                    || {
+                (o.is_dynamic() && seen[i] && (c - start).norm() <= reach_m + o.bounding_radius_m())
+                    .then(|| {
                         // A cell centre outside this span is more than a cell beyond the inflated
                         // bounding disc, so `Obstacle::is_within` is false there.
                         let reach = (o.bounding_radius_m() + inflation_m) * (1.0 + 1e-6);
@@ -526,8 +595,7 @@ impl VlaEmulator {
                             y0,
                             y1,
                         }
-                    },
-                )
+                    })
             }));
         let complete = self.search(start_cell, &start, world);
         self.raw.clear();
@@ -853,7 +921,7 @@ impl VlaEmulator {
         })
     }
 
-    /// Occupied at `robot_radius + margin` by the static map or a nearby dynamic obstacle.
+    /// Occupied at `robot_radius + margin` by the static map or a nearby dynamic obstacle the camera saw.
     #[inline]
     fn blocked(&mut self, cell: u32, world: &World) -> bool {
         let flags = self.flags[cell as usize];
@@ -915,8 +983,8 @@ impl VlaEmulator {
         !self.blocked(cell, world) || (escaping && !self.hard_blocked(cell, world))
     }
 
-    /// Within the robot radius (plus [`ESCAPE_CLEARANCE_M`]) of a wall or any obstacle: not even an escape may
-    /// pass. Remembered per search, like the dynamic part of [`Self::blocked`].
+    /// Within the robot radius (plus [`ESCAPE_CLEARANCE_M`]) of a wall or a known obstacle (static, or seen by
+    /// the camera): not even an escape may pass. Remembered per search, like the dynamic part of [`Self::blocked`].
     #[inline(never)]
     fn hard_blocked(&mut self, cell: u32, world: &World) -> bool {
         let flags = self.flags[cell as usize];
@@ -929,7 +997,8 @@ impl VlaEmulator {
             || world
                 .obstacles()
                 .iter()
-                .any(|o| o.is_within(&centre, reach_m));
+                .zip(&self.seen)
+                .any(|(o, &seen)| seen && o.is_within(&centre, reach_m));
         self.learn(cell, HARD_KNOWN | if hit { HARD_BLOCKED } else { 0 });
         hit
     }
@@ -1064,8 +1133,26 @@ mod tests {
         );
     }
 
+    /// `world` with only the obstacles `known` marks: what the VLA planned against.
+    fn known_world(world: &World, known: &[bool]) -> World {
+        let obstacles = world
+            .obstacles()
+            .iter()
+            .zip(known)
+            .filter(|&(_, &k)| k)
+            .map(|(o, _)| (o.clone(), o.walk().copied()))
+            .collect();
+        World::from_parts(
+            world.config().clone(),
+            world.start(),
+            world.goal(),
+            obstacles,
+            0,
+        )
+    }
+
     #[test]
-    fn plans_are_collision_free_against_the_world_at_t_a() {
+    fn plans_are_collision_free_against_what_the_vla_knew_at_t_a() {
         let disc = Footprint::circle(RADIUS_M).unwrap();
         let mut complete = 0;
         let mut plans = 0;
@@ -1091,7 +1178,8 @@ mod tests {
                 if plan.status == PlanStatus::Complete {
                     complete += 1;
                 }
-                if let Some(hit) = path_collides(&world, &plan.world_path) {
+                let known = known_world(&world, vla.known());
+                if let Some(hit) = path_collides(&known, &plan.world_path) {
                     panic!(
                         "seed {seed} capture {capture}: plan from {robot} touches an obstacle at {hit}"
                     );
@@ -1204,6 +1292,112 @@ mod tests {
         vla.capture(Stamp(0), &elsewhere, &world);
         let second = vla.capture(Stamp(config.period_ns()), &world.start(), &world);
         assert_eq!(second.packet.waypoints, run(1).1.packet.waypoints);
+    }
+
+    /// A hand-made world: the robot at (2, 5) looking east towards the goal at (9, 5), the given static
+    /// rectangles `(x, y, length, width)` and dynamic cylinders `(x, y, radius)` (standing still).
+    fn hand_world(statics: &[(f64, f64, f64, f64)], dynamics: &[(f64, f64, f64)]) -> World {
+        use crate::world::{Obstacle, RandomWalk, Shape};
+        use std::sync::Arc;
+        let still = RandomWalk {
+            heading_rad: 0.0,
+            speed_mps: 0.0,
+            turn_rate_rps: 0.0,
+            segment_left_s: 100.0,
+        };
+        let obstacles = statics
+            .iter()
+            .map(|&(x, y, l, w)| {
+                let shape = Arc::new(Shape::rectangle(l, w).unwrap());
+                (Obstacle::new(shape, pose(x, y, 0.0)), None)
+            })
+            .chain(dynamics.iter().map(|&(x, y, r)| {
+                let shape = Arc::new(Shape::cylinder(r).unwrap());
+                (Obstacle::new(shape, pose(x, y, 0.0)), Some(still))
+            }))
+            .collect();
+        World::from_parts(
+            WorldConfig::paper_eval(),
+            pose(2.0, 5.0, 0.0),
+            Point::new(9.0, 5.0),
+            obstacles,
+            0,
+        )
+    }
+
+    /// The first plan in `world` from its start, and what it knew.
+    fn first_plan(world: &World) -> (Plan, Vec<bool>) {
+        let mut vla = VlaEmulator::new(&VlaConfig::default(), world, RADIUS_M, 0).unwrap();
+        let plan = vla.capture(Stamp(0), &world.start(), world);
+        (plan, vla.known().to_vec())
+    }
+
+    /// A dynamic obstacle the camera cannot see — behind a wall, behind the robot, beside it, beyond its
+    /// range — is not in the plan: the plan is the one made without it. One in view is planned around.
+    #[test]
+    fn only_what_the_camera_sees_enters_the_plan() {
+        let wall = (3.0, 5.0, 0.2, 1.6);
+        let (without, _) = first_plan(&hand_world(&[wall], &[]));
+        let (open_plan, _) = first_plan(&hand_world(&[], &[]));
+        for (what, statics, obstacle) in [
+            ("behind the wall", vec![wall], (4.5, 5.0, 0.4)),
+            ("behind the robot", vec![], (0.8, 5.0, 0.4)),
+            (
+                "beside the robot (outside the 90° view)",
+                vec![],
+                (2.3, 6.2, 0.4),
+            ),
+            ("beyond the camera's range", vec![], (7.5, 5.0, 0.4)),
+        ] {
+            let world = hand_world(&statics, &[obstacle]);
+            let (plan, known) = first_plan(&world);
+            assert!(!known[statics.len()], "{what}: seen");
+            assert!(
+                known[..statics.len()].iter().all(|&k| k),
+                "statics are known"
+            );
+            let reference = if statics.is_empty() {
+                &open_plan
+            } else {
+                &without
+            };
+            assert_eq!(
+                plan.world_path, reference.world_path,
+                "{what}: changed the plan"
+            );
+        }
+        // In view, 1.5 m ahead on the straight line to the goal: seen, and the plan bends around it.
+        let world = hand_world(&[], &[(3.5, 5.0, 0.4)]);
+        let (plan, known) = first_plan(&world);
+        assert!(known[0], "an obstacle straight ahead is seen");
+        assert_ne!(plan.world_path, open_plan.world_path);
+        assert!(path_collides(&world, &plan.world_path).is_none());
+        assert!(path_collides(&world, &open_plan.world_path).is_some());
+    }
+
+    /// The plan keeps the robot's radius plus the VLA's small margin, not the edge's `R_safe`: it threads a
+    /// 0.8 m gap (radius 0.2 m + 0.1 m each side needs 0.6 m and a free row of cell centres; with the 0.3 m
+    /// `R_safe` as its margin it would need 1.0 m) without touching either side.
+    #[test]
+    fn the_plan_keeps_a_small_margin_not_r_safe() {
+        // Two bars across the way to the goal, leaving a gap of 0.8 m at y = 5 and too little room at the walls.
+        let gap_m = 0.8;
+        let bar_m = 4.5;
+        let upper = 5.0 + 0.5 * gap_m + 0.5 * bar_m;
+        let lower = 5.0 - 0.5 * gap_m - 0.5 * bar_m;
+        let world = hand_world(&[(4.0, upper, 0.3, bar_m), (4.0, lower, 0.3, bar_m)], &[]);
+        let (plan, _) = first_plan(&world);
+        assert_eq!(plan.status, PlanStatus::Complete);
+        let crossing = plan
+            .world_path
+            .windows(2)
+            .find(|w| w[0].x <= 4.0 && w[1].x >= 4.0);
+        let crossing = crossing.expect("the plan crosses the bars' line within its horizon");
+        assert!(
+            (crossing[0].y - 5.0).abs() < 0.5 * gap_m && (crossing[1].y - 5.0).abs() < 0.5 * gap_m,
+            "the plan goes through the gap: {crossing:?}"
+        );
+        assert!(path_collides(&world, &plan.world_path).is_none());
     }
 
     #[test]

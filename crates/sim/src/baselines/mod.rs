@@ -7,8 +7,10 @@
 //!   *w/o safety constraints*, plus *AsyncShield + governor*.
 //! - [`dwa`]: the ablation *w/o RL adapter*, re-projected waypoints tracked by a DWA with Nav2-DWB critics.
 //!
-//! [`MethodId`] names every method of the evaluation, including the two of `method`, and builds them from
-//! the model files in [`Models`]; a method whose model file is missing is [`Unavailable`], never replaced.
+//! [`MethodId`] names every method of the evaluation, including the two of `method` and the two reference
+//! methods that measure the benchmark itself (the motion-aware [`crate::oracle`], the ceiling, and the
+//! blind fresh follower, the VLA alone), and builds them from the model files in [`Models`]; a method whose
+//! model file is missing is [`Unavailable`], never replaced.
 
 pub mod a2c2;
 pub mod adapter;
@@ -20,8 +22,13 @@ use std::path::{Path, PathBuf};
 use std::str::FromStr;
 
 use asyncshield_core::controller::Chassis;
+use asyncshield_core::metrics::EpisodeSummary;
+use asyncshield_netem::Profile;
 
-use crate::method::{Method, MethodKind};
+use crate::episode::EpisodeError;
+use crate::method::{Method, MethodKind, PurePursuit};
+use crate::oracle::{OracleConfig, run_oracle_episode};
+use crate::scenario::Scenario;
 
 /// Largest translational speed of `chassis`, m/s.
 pub(crate) fn max_speed_mps(chassis: &Chassis) -> f64 {
@@ -110,11 +117,15 @@ pub enum MethodId {
     AsyncShieldGovernor,
     /// Re-projection + pure pursuit (no RL, no DWA): what geometry alone buys.
     Reprojection,
+    /// Reference: the motion-aware oracle (knows the obstacles' future, commands the actuator), the ceiling.
+    Oracle,
+    /// Reference: zero-latency intents over a perfect link, no LiDAR, pure pursuit — how safe the VLA is alone.
+    BlindFresh,
 }
 
 impl MethodId {
     /// Every method, in table order.
-    pub const ALL: [MethodId; 9] = [
+    pub const ALL: [MethodId; 11] = [
         MethodId::AsyncShield,
         MethodId::A2c2,
         MethodId::Rtc,
@@ -124,6 +135,8 @@ impl MethodId {
         MethodId::NoSafety,
         MethodId::AsyncShieldGovernor,
         MethodId::Reprojection,
+        MethodId::Oracle,
+        MethodId::BlindFresh,
     ];
 
     /// The command-line name.
@@ -138,6 +151,8 @@ impl MethodId {
             MethodId::NoSafety => "no-safety",
             MethodId::AsyncShieldGovernor => "asyncshield-governor",
             MethodId::Reprojection => "reprojection",
+            MethodId::Oracle => "oracle",
+            MethodId::BlindFresh => "blind-fresh",
         }
     }
 
@@ -153,7 +168,30 @@ impl MethodId {
             MethodId::NoSafety => "w/o Safety Constraints",
             MethodId::AsyncShieldGovernor => "AsyncShield + governor (ours)",
             MethodId::Reprojection => "Re-projection + pure pursuit",
+            MethodId::Oracle => "Oracle (motion-aware, privileged)",
+            MethodId::BlindFresh => "Blind fresh follower (VLA alone)",
         }
+    }
+
+    /// Whether the method is a reference that measures the benchmark rather than a compared method: it
+    /// sees what no robot can (the future, or a perfect network), and is reported apart from Tables I–II.
+    pub fn is_reference(self) -> bool {
+        matches!(self, MethodId::Oracle | MethodId::BlindFresh)
+    }
+
+    /// The scenario the method runs in: `scenario` itself, except for the blind fresh follower, whose
+    /// packets cross a perfect link (no delay, no loss) so that every intent arrives the tick it is made.
+    pub fn scenario_for(self, scenario: &Scenario) -> Scenario {
+        let mut scenario = scenario.clone();
+        if self == MethodId::BlindFresh {
+            scenario.network = Profile::parse(
+                "description = \"perfect link: no delay, no loss\"\n\
+                 delay = { kind = \"constant\", value_s = 0.0 }\n",
+                "blind-fresh",
+            )
+            .expect("a constant zero delay is a valid profile");
+        }
+        scenario
     }
 
     /// The model file the method needs, if any.
@@ -164,17 +202,21 @@ impl MethodId {
             | MethodId::AsyncShieldGovernor => Some(&models.asyncshield),
             MethodId::NoSafety => Some(&models.no_safety),
             MethodId::A2c2 => Some(&models.a2c2_head),
-            MethodId::Rtc | MethodId::Naive | MethodId::NoRlAdapter | MethodId::Reprojection => {
-                None
-            }
+            MethodId::Rtc
+            | MethodId::Naive
+            | MethodId::NoRlAdapter
+            | MethodId::Reprojection
+            | MethodId::Oracle
+            | MethodId::BlindFresh => None,
         }
     }
 
-    /// A fresh instance, loading its model from `models`.
+    /// A fresh instance, loading its model from `models`. The oracle is no [`Method`] (it drives the
+    /// actuator from the ground truth): it is built as [`Runner::Oracle`].
     ///
     /// # Errors
     /// [`Unavailable`] naming the missing or refused file.
-    pub fn build(self, models: &Models) -> Result<Box<dyn Method + Send>, Unavailable> {
+    pub fn build(self, models: &Models) -> Result<Runner, Unavailable> {
         let name = self.label();
         if let Some(path) = self.model_path(models)
             && !path.exists()
@@ -195,7 +237,9 @@ impl MethodId {
                 })
         };
         use crate::method::Anchoring::{Arrival, PacketStamp};
-        Ok(match self {
+        Ok(Runner::Method(match self {
+            MethodId::Oracle => return Ok(Runner::Oracle(OracleConfig::default())),
+            MethodId::BlindFresh => Box::new(PurePursuit::new(name, PacketStamp)),
             MethodId::Naive => MethodKind::Naive.build(),
             MethodId::Reprojection => MethodKind::Reprojection.build(),
             MethodId::Rtc => Box::new(rtc::RtcStitching::new(name)),
@@ -216,7 +260,53 @@ impl MethodId {
                 })?;
                 Box::new(a2c2::A2c2::new(name, head))
             }
-        })
+        }))
+    }
+
+    /// Runs episode `seed` of `scenario` with a runner built by [`Self::build`], in the scenario the
+    /// method runs in ([`Self::scenario_for`]).
+    ///
+    /// # Errors
+    /// [`EpisodeError`] when the episode cannot be set up.
+    pub fn run_episode(
+        self,
+        runner: &mut Runner,
+        scenario: &Scenario,
+        seed: u64,
+    ) -> Result<EpisodeSummary, EpisodeError> {
+        match runner {
+            Runner::Method(method) => {
+                crate::trace::run_episode(&self.scenario_for(scenario), seed, method.as_mut())
+            }
+            Runner::Oracle(config) => run_oracle_episode(scenario, seed, config),
+        }
+    }
+}
+
+/// A built method: one that follows packets through the [`Method`] interface, or the oracle.
+pub enum Runner {
+    /// Any method of the [`Method`] interface.
+    Method(Box<dyn Method + Send>),
+    /// The motion-aware oracle.
+    Oracle(OracleConfig),
+}
+
+impl Runner {
+    /// The [`Method`], or `None` for the oracle.
+    pub fn into_method(self) -> Option<Box<dyn Method + Send>> {
+        match self {
+            Runner::Method(method) => Some(method),
+            Runner::Oracle(_) => None,
+        }
+    }
+}
+
+impl fmt::Debug for Runner {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Runner::Method(method) => write!(f, "Runner::Method({})", method.name()),
+            Runner::Oracle(config) => write!(f, "Runner::Oracle({config:?})"),
+        }
     }
 }
 
@@ -262,7 +352,8 @@ mod tests {
                 (Some(path), Err(e)) => {
                     assert!(e.to_string().contains(&path.display().to_string()), "{e}")
                 }
-                (None, Ok(method)) => assert!(!method.name().is_empty()),
+                (None, Ok(Runner::Method(method))) => assert!(!method.name().is_empty()),
+                (None, Ok(Runner::Oracle(_))) => assert_eq!(id, MethodId::Oracle),
                 (path, built) => panic!("{id}: {path:?} / {:?}", built.err()),
             }
         }

@@ -49,15 +49,24 @@ struct EvalArgs {
     #[arg(long, num_args = 1.., default_values = ["paper-eval-ideal", "paper-eval-mixed", "paper-eval-doggo-a",
         "paper-eval-doggo-b", "paper-eval-racecar-a", "paper-eval-racecar-b"])]
     scenario: Vec<String>,
+    /// Override a scenario key for every scenario, `dotted.key=value` with a TOML value (repeatable), e.g.
+    /// `--set world.dynamic_yield_to_robot=false`.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    overrides: Vec<String>,
     /// Comma-separated methods, or `all` (see README for the names).
     #[arg(long, default_value = "all", value_delimiter = ',')]
     methods: Vec<String>,
     /// Episodes per method and scenario (default: the scenario's `seeds.episodes`, 600 for the presets).
     #[arg(long)]
     episodes: Option<u64>,
-    /// Seed of episode 0 (default: the scenario's `seeds.first`).
+    /// Seed of episode 0 (default: the scenario's `seeds.first`, or `seeds.validation_first` with
+    /// `--validation`).
     #[arg(long)]
     seed: Option<u64>,
+    /// Run the validation seeds (`seeds.validation_first`, 10000 for the presets), where everything that is
+    /// tuned or selected is tuned or selected; the evaluation seeds are for the reported tables only.
+    #[arg(long)]
+    validation: bool,
     /// Output folder for the tables, JSON, CSV, fig3.png and fig3/*.mcap.
     #[arg(long)]
     out: PathBuf,
@@ -244,9 +253,11 @@ fn eval(args: EvalArgs) -> anyhow::Result<()> {
     };
     let config = EvalConfig {
         scenarios: args.scenario,
+        overrides: args.overrides,
         methods,
         episodes: args.episodes,
         seed: args.seed,
+        validation: args.validation,
         models,
         threads: args.threads,
     };

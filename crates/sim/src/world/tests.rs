@@ -92,10 +92,13 @@ fn generated_layouts_follow_the_rules_and_are_feasible() {
                     !statics.iter().any(|s| parry_overlap(s, o)),
                     "seed {seed}: dynamic starts in a static"
                 );
-                assert!(
-                    o.distance_to_point(&start)
-                        >= config.robot_radius_m + config.dynamic_clearance_m
-                );
+                for p in [start, goal] {
+                    assert!(
+                        o.distance_to_point(&p)
+                            >= config.robot_radius_m + config.dynamic_clearance_m,
+                        "seed {seed}: dynamic obstacle spawned inside a start/goal keep-out"
+                    );
+                }
             }
             let robot = Footprint::circle(config.robot_radius_m).unwrap();
             assert!(!world.footprint_collides(&robot, &world.start()));
@@ -245,7 +248,7 @@ fn config_reads_from_toml_and_refuses_unknown_keys() {
 }
 
 #[test]
-fn dynamic_obstacles_move_within_limits_and_never_enter_walls_or_statics() {
+fn dynamic_obstacles_move_within_limits_and_never_enter_walls_statics_or_keep_outs() {
     let dt_s = 0.05;
     for seed in 0..8 {
         let mut world = World::generate(&WorldConfig::paper_train(), seed).unwrap();
@@ -266,6 +269,14 @@ fn dynamic_obstacles_move_within_limits_and_never_enter_walls_or_statics() {
                 assert!((0.1..=1.0).contains(&walk.turn_rate_rps.abs()));
                 assert!(moved <= 1.0 * dt_s + 1e-12, "speed limit");
                 assert!(inside_walls(&world, o), "seed {seed}: left the map");
+                let keep_out_m = world.config().robot_radius_m + world.config().dynamic_clearance_m;
+                let start_point = Point::from(world.start().translation.vector);
+                for (place, p) in [("start", start_point), ("goal", world.goal())] {
+                    assert!(
+                        o.distance_to_point(&p) >= keep_out_m,
+                        "seed {seed}: wandered into the {place}'s keep-out"
+                    );
+                }
                 for s in world.obstacles().iter().filter(|s| !s.is_dynamic()) {
                     assert!(
                         !parry_overlap(s, o),
@@ -371,7 +382,8 @@ fn rectangle_footprint_respects_its_heading_and_offset() {
     assert!(world.footprint_collides(&car, &pose(0.45, 5.0, PI / 4.0 + PI)));
 }
 
-/// A 0.5 m cylinder starting at (2, 5) and walking straight east at 1 m/s into a robot standing at (5, 5).
+/// A 0.5 m cylinder starting at (2, 5) and walking straight east at 1 m/s into a robot standing at (5, 5),
+/// far from the episode's start and goal (whose keep-outs would stop it).
 fn obstacle_walking_at_a_robot(yield_to_robot: bool) -> World {
     let config = WorldConfig {
         dynamic_yield_to_robot: yield_to_robot,
@@ -386,7 +398,7 @@ fn obstacle_walking_at_a_robot(yield_to_robot: bool) -> World {
     let obstacle = Obstacle::new(Arc::new(Shape::cylinder(0.5).unwrap()), pose(2.0, 5.0, 0.0));
     World::from_parts(
         config,
-        pose(5.0, 5.0, 0.0),
+        pose(1.0, 9.0, 0.0),
         Point::new(9.0, 9.0),
         vec![(obstacle, Some(walk))],
         0,
@@ -406,12 +418,13 @@ fn dynamic_obstacles_yield_to_the_robot_unless_told_not_to() {
         }
         (closest_m, world.yields())
     };
-    // Yielding: it stops short of the robot's disc by the yield distance (0.4 m), then turns back.
+    // Yielding: it stops short of the robot's disc by the yield distance, then turns back.
+    let yield_m = WorldConfig::default().dynamic_yield_distance_m;
     let (clearance_m, yields) = closest(true);
     assert!(yields >= 1);
     assert!(
-        (0.4 - 1e-6..0.45).contains(&clearance_m),
-        "closest approach {clearance_m} m: must stop within one 5 cm step outside the 0.4 m yield distance"
+        (yield_m - 1e-6..yield_m + 0.05).contains(&clearance_m),
+        "closest approach {clearance_m} m: must stop within one 5 cm step outside the {yield_m} m yield distance"
     );
     // The literal random walk runs the standing robot over.
     let (clearance_m, yields) = closest(false);
