@@ -188,6 +188,18 @@ impl OccupancyGrid {
     }
 }
 
+/// The 8-connected neighbourhood `(dx, dy)` of a cell: the orthogonal steps first, then the diagonals.
+pub(crate) const EIGHT_NEIGHBOURS: [(isize, isize); 8] = [
+    (1, 0),
+    (-1, 0),
+    (0, 1),
+    (0, -1),
+    (1, 1),
+    (1, -1),
+    (-1, 1),
+    (-1, -1),
+];
+
 /// Why A* found no path.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
 #[non_exhaustive]
@@ -315,16 +327,7 @@ impl AStar {
                 return Ok(goal_index);
             }
             let (ix, iy) = (index % width, index / width);
-            for (dx, dy) in [
-                (1, 0),
-                (-1, 0),
-                (0, 1),
-                (0, -1),
-                (1, 1),
-                (1, -1),
-                (-1, 1),
-                (-1, -1),
-            ] {
+            for (dx, dy) in EIGHT_NEIGHBOURS {
                 let (nx, ny) = (ix.wrapping_add_signed(dx), iy.wrapping_add_signed(dy));
                 if !grid.is_free(nx, ny) {
                     continue;

@@ -52,7 +52,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::episode::{Episode, EpisodeError};
 use crate::footprint::Footprint;
-use crate::grid::OccupancyGrid;
+use crate::grid::{EIGHT_NEIGHBOURS, OccupancyGrid};
 use crate::robot::Robot;
 use crate::scenario::{InvalidKey, Scenario};
 use crate::world::World;
@@ -717,17 +717,6 @@ struct CostField {
     next: Vec<u32>,
 }
 
-const NEIGHBOURS: [(isize, isize); 8] = [
-    (1, 0),
-    (-1, 0),
-    (0, 1),
-    (0, -1),
-    (1, 1),
-    (1, -1),
-    (-1, 1),
-    (-1, -1),
-];
-
 impl CostField {
     /// Dijkstra from the goal over the free cells of the static map inflated by `inflation_m` (8-connected,
     /// no corner cutting), then on into the occupied cells at [`OCCUPIED_STEP_FACTOR`] times the step, so
@@ -760,7 +749,7 @@ impl CostField {
                 if cost > cost_m[cell] {
                     continue;
                 }
-                for (k, &offset) in NEIGHBOURS.iter().enumerate() {
+                for (k, &offset) in EIGHT_NEIGHBOURS.iter().enumerate() {
                     let Some(next) = neighbour(cell, offset) else {
                         continue;
                     };
@@ -803,7 +792,7 @@ impl CostField {
         let next = (0..n)
             .map(|cell| {
                 let mut best = (cost_m[cell], cell);
-                for &offset in &NEIGHBOURS {
+                for &offset in &EIGHT_NEIGHBOURS {
                     if let Some(other) = neighbour(cell, offset)
                         && cost_m[other] < best.0
                     {
