@@ -75,9 +75,10 @@ pub struct ZenohConfig {
     pub mode: String,
     /// Endpoints to connect to, e.g. `tcp/192.168.1.10:7447`.
     pub connect: Vec<String>,
-    /// Endpoints to listen on, e.g. `tcp/0.0.0.0:7447`.
+    /// Endpoints to listen on, e.g. `tcp/0.0.0.0:7447`. Empty without a `config_file`, in peer mode:
+    /// loopback only (`tcp/127.0.0.1:0`), so nothing off this host can reach the daemon unless asked.
     pub listen: Vec<String>,
-    /// UDP multicast scouting for peers on the LAN.
+    /// UDP multicast scouting for peers on the LAN (off by default: it announces the daemon to anyone).
     pub multicast_scouting: bool,
     /// Prefix for every key (zenoh-bridge-ros2dds `namespace`, without slashes), empty for none.
     pub namespace: String,
@@ -90,7 +91,7 @@ impl Default for ZenohConfig {
             mode: "peer".into(),
             connect: Vec::new(),
             listen: Vec::new(),
-            multicast_scouting: true,
+            multicast_scouting: false,
             namespace: String::new(),
         }
     }
@@ -192,21 +193,50 @@ impl Default for WatchdogConfig {
     }
 }
 
-/// `[input]`: size bounds applied before decoding.
+/// `[input]`: bounds applied to incoming messages: their size before they are copied, how many of each
+/// input wait for the next tick and how fast each key may deliver (see [`crate::admission`]).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct InputConfig {
-    /// Larger payloads are rejected undecoded.
+    /// Larger payloads are rejected in the subscriber callback, before they are copied; Zenoh's own
+    /// `transport.link.rx.max_message_size` is held to this plus [`ZENOH_MESSAGE_OVERHEAD_BYTES`].
     pub max_payload_bytes: usize,
     /// Packets with more poses are rejected.
     pub max_path_points: usize,
+    /// Odometry positions farther than this from the frame's origin (|x|, |y| or |z|) are refused as
+    /// `out_of_range`: finite but absurd values never enter the pose buffer. 10⁷ m covers UTM northings.
+    pub max_odom_position_m: f64,
+    /// Odometry samples waiting for the next tick; every one is kept (the pose buffer needs them), the
+    /// newest beyond this are dropped (`queue_full`).
+    pub odom_queue_len: usize,
+    /// Sustained odometry rate admitted from the key (token bucket, bursts of one second's worth).
+    pub odom_max_rate_hz: f64,
+    /// Scans waiting for the next tick; the newest are kept, the oldest dropped (`queue_full`).
+    pub scan_queue_len: usize,
+    /// Sustained scan rate admitted from the key.
+    pub scan_max_rate_hz: f64,
+    /// Packets waiting for the next tick; the newest are kept, the oldest dropped (`queue_full`).
+    pub intent_queue_len: usize,
+    /// Sustained packet rate admitted from the key.
+    pub intent_max_rate_hz: f64,
 }
+
+/// Headroom for Zenoh's framing (key expression, encoding, extensions) on top of
+/// `input.max_payload_bytes` in Zenoh's maximum received message size.
+pub const ZENOH_MESSAGE_OVERHEAD_BYTES: usize = 4096;
 
 impl Default for InputConfig {
     fn default() -> Self {
         Self {
             max_payload_bytes: 1 << 20,
             max_path_points: 1024,
+            max_odom_position_m: 1e7,
+            odom_queue_len: 512,
+            odom_max_rate_hz: 2000.0,
+            scan_queue_len: 2,
+            scan_max_rate_hz: 100.0,
+            intent_queue_len: 8,
+            intent_max_rate_hz: 100.0,
         }
     }
 }
@@ -219,8 +249,15 @@ pub struct PoseBufferSection {
     pub window_s: f64,
     /// Hard cap on stored samples.
     pub max_samples: usize,
-    /// A backward jump larger than this clears the history (clock reset, bag loop); 0 disables.
+    /// A sample stamped further than this before the newest is off the timeline (clock reset, bag loop):
+    /// held, and adopted only when `jump_confirm_samples` in a row confirm it; 0 disables the check.
     pub backward_jump_reset_s: f64,
+    /// A sample stamped further than this ahead of the newest stamp plus the time since it arrived is off
+    /// the timeline the same way.
+    pub forward_jump_s: f64,
+    /// Consecutive samples, with increasing stamps, that must agree on a new timeline before it replaces
+    /// the old one (history and intent cleared); one stray sample never resets the robot.
+    pub jump_confirm_samples: usize,
     /// Lookups up to this far past the newest sample use the newest pose.
     pub forward_tolerance_s: f64,
 }
@@ -231,6 +268,8 @@ impl Default for PoseBufferSection {
             window_s: 10.0,
             max_samples: 4096,
             backward_jump_reset_s: 1.0,
+            forward_jump_s: 0.5,
+            jump_confirm_samples: 3,
             forward_tolerance_s: 0.05,
         }
     }
@@ -412,6 +451,22 @@ impl Config {
                 reason: "must be at least 1".into(),
             });
         }
+        positive("input.max_odom_position_m", self.input.max_odom_position_m)?;
+        for (key, len) in [
+            ("input.odom_queue_len", self.input.odom_queue_len),
+            ("input.scan_queue_len", self.input.scan_queue_len),
+            ("input.intent_queue_len", self.input.intent_queue_len),
+        ] {
+            if len == 0 {
+                return Err(ConfigError::Invalid {
+                    key,
+                    reason: "must be at least 1".into(),
+                });
+            }
+        }
+        positive("input.odom_max_rate_hz", self.input.odom_max_rate_hz)?;
+        positive("input.scan_max_rate_hz", self.input.scan_max_rate_hz)?;
+        positive("input.intent_max_rate_hz", self.input.intent_max_rate_hz)?;
         positive("pose_buffer.window_s", self.pose_buffer.window_s)?;
         if self.pose_buffer.max_samples < 2 {
             return Err(ConfigError::Invalid {
@@ -423,6 +478,16 @@ impl Config {
             "pose_buffer.backward_jump_reset_s",
             self.pose_buffer.backward_jump_reset_s,
         )?;
+        positive(
+            "pose_buffer.forward_jump_s",
+            self.pose_buffer.forward_jump_s,
+        )?;
+        if self.pose_buffer.jump_confirm_samples == 0 {
+            return Err(ConfigError::Invalid {
+                key: "pose_buffer.jump_confirm_samples",
+                reason: "must be at least 1".into(),
+            });
+        }
         non_negative(
             "pose_buffer.forward_tolerance_s",
             self.pose_buffer.forward_tolerance_s,

@@ -4,6 +4,7 @@
 //! payloads, zenoh-bridge-ros2dds key names), runs the AsyncShield pipeline at a fixed rate and publishes
 //! safe velocity commands. See the crate README for the configuration, keys, status schema and deployment.
 
+pub mod admission;
 pub mod config;
 pub mod msg;
 pub mod pipeline;
@@ -14,3 +15,4 @@ pub mod replay;
 #[cfg(feature = "runtime")]
 pub mod runtime;
 pub mod status;
+pub mod timeline;

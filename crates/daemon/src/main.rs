@@ -61,10 +61,16 @@ struct Overrides {
     /// Zenoh endpoint to connect to (repeatable; replaces `zenoh.connect`).
     #[arg(long)]
     connect: Vec<String>,
-    /// Zenoh endpoint to listen on (repeatable; replaces `zenoh.listen`).
+    /// Zenoh endpoint to listen on (repeatable; replaces `zenoh.listen`). Without it (and without a Zenoh
+    /// config file) the daemon listens on loopback only; e.g. `--listen tcp/0.0.0.0:7447` opens it to the
+    /// network, unauthenticated (see deploy/zenoh-secure*.json5).
     #[arg(long)]
     listen: Vec<String>,
-    /// Disable multicast scouting (`zenoh.multicast_scouting = false`).
+    /// Enable UDP multicast scouting (`zenoh.multicast_scouting = true`): the daemon announces itself to
+    /// the LAN.
+    #[arg(long, conflicts_with = "no_multicast_scouting")]
+    multicast_scouting: bool,
+    /// Disable multicast scouting (`zenoh.multicast_scouting = false`, the default).
     #[arg(long)]
     no_multicast_scouting: bool,
     /// Key prefix (`zenoh.namespace`).
@@ -95,6 +101,9 @@ impl Overrides {
         }
         if !self.listen.is_empty() {
             c.zenoh.listen = self.listen;
+        }
+        if self.multicast_scouting {
+            c.zenoh.multicast_scouting = true;
         }
         if self.no_multicast_scouting {
             c.zenoh.multicast_scouting = false;

@@ -12,15 +12,14 @@
 use crate::config::{Config, Mode};
 use crate::msg::{self, Message};
 use crate::status::{InputAges, LoopTiming, Rejections, STATUS_SCHEMA_VERSION, State, Status};
+use crate::timeline::{Timeline, TimelineConfig, Verdict};
 use asyncshield_core::controller::{Command, Controller};
 use asyncshield_core::governor::govern;
 use asyncshield_core::intent::{IntentConfig, IntentTracker, PacketRejected};
 use asyncshield_core::math::{Point, Pose, pose, yaw_from_quaternion};
 use asyncshield_core::observation::{LidarBinner, LidarBins, ObservationConfig, observation};
 use asyncshield_core::policy::{ModelMetadata, OnnxPolicy, Policy, Subgoal};
-use asyncshield_core::pose_buffer::{
-    InsertError, InsertOutcome, LookupError, PoseBuffer, PoseBufferConfig,
-};
+use asyncshield_core::pose_buffer::{InsertError, LookupError, PoseBuffer, PoseBufferConfig};
 use asyncshield_core::scan::{LaserScan, ScanError};
 use asyncshield_core::stamp::{Stamp, StampDelta};
 use std::collections::BTreeMap;
@@ -96,13 +95,22 @@ struct ScanSample {
 
 /// Warnings of one kind are logged at most once per interval; the counters keep the full tally.
 #[derive(Debug, Default)]
-struct WarnLimiter {
+pub(crate) struct WarnLimiter {
     interval_ns: i64,
     last: BTreeMap<(&'static str, &'static str), MonoNs>,
 }
 
 impl WarnLimiter {
-    fn allow(&mut self, kind: (&'static str, &'static str), now: MonoNs) -> bool {
+    /// At most one warning of each kind per `interval_s` (`control.warn_interval_s`).
+    pub(crate) fn new(interval_s: f64) -> Self {
+        Self {
+            interval_ns: secs_to_ns(interval_s),
+            last: BTreeMap::new(),
+        }
+    }
+
+    /// Whether a warning of `kind` may be logged at `now`.
+    pub(crate) fn allow(&mut self, kind: (&'static str, &'static str), now: MonoNs) -> bool {
         match self.last.get(&kind) {
             Some(&t) if now - t < self.interval_ns => false,
             _ => {
@@ -118,6 +126,8 @@ pub struct Pipeline {
     config: Config,
     policy: Box<dyn Policy + Send>,
     poses: PoseBuffer,
+    /// Which odometry stamps belong to the current timeline (one stray stamp never clears the history).
+    timeline: Timeline<Pose>,
     tracker: IntentTracker,
     observation: ObservationConfig,
     mount: Pose,
@@ -185,10 +195,17 @@ impl Pipeline {
                 .then(|| StampDelta::from_secs_f64(pb.backward_jump_reset_s)),
             forward_tolerance: StampDelta::from_secs_f64(pb.forward_tolerance_s),
         });
+        let timeline = Timeline::new(TimelineConfig {
+            backward_ns: (pb.backward_jump_reset_s > 0.0)
+                .then(|| secs_to_ns(pb.backward_jump_reset_s)),
+            forward_ns: secs_to_ns(pb.forward_jump_s),
+            confirm: pb.jump_confirm_samples,
+        });
         Ok(Self {
             config: config.clone(),
             policy,
             poses,
+            timeline,
             tracker: IntentTracker::new(intent),
             observation,
             mount: pose(config.laser.x_m, config.laser.y_m, config.laser.yaw_rad),
@@ -202,10 +219,7 @@ impl Pipeline {
             state: State::Starting,
             last_tick: None,
             rejected: Rejections::new(),
-            warnings: WarnLimiter {
-                interval_ns: secs_to_ns(config.control.warn_interval_s),
-                ..Default::default()
-            },
+            warnings: WarnLimiter::new(config.control.warn_interval_s),
         })
     }
 
@@ -223,12 +237,7 @@ impl Pipeline {
             InputKind::Intent => self.on_intent(arrival, payload),
         };
         if let Err((reason, detail)) = result {
-            *self
-                .rejected
-                .entry(kind.as_str())
-                .or_default()
-                .entry(reason)
-                .or_default() += 1;
+            self.count(kind.as_str(), reason);
             if self.warnings.allow((kind.as_str(), reason), arrival) {
                 tracing::warn!(input = kind.as_str(), reason, %detail, "rejected input");
             }
@@ -251,29 +260,81 @@ impl Pipeline {
         let q = &p.orientation;
         let yaw = yaw_from_quaternion(q.x, q.y, q.z, q.w, &Default::default())
             .map_err(|e| ("bad_orientation", e.to_string()))?;
-        match self
-            .poses
-            .insert(stamp, pose(p.position.x, p.position.y, yaw))
-        {
-            Ok(InsertOutcome::ClearedAfterBackwardJump { previous_newest }) => {
-                // The odometry frame restarted: the adopted packet's anchor pose belongs to the old one.
+        let position = [p.position.x, p.position.y, p.position.z];
+        if position.iter().any(|c| !c.is_finite()) {
+            return Err(("non_finite", format!("position {position:?} at {stamp}")));
+        }
+        let bound = self.config.input.max_odom_position_m;
+        if position.iter().any(|c| c.abs() > bound) {
+            return Err((
+                "out_of_range",
+                format!("position {position:?} beyond input.max_odom_position_m = {bound}"),
+            ));
+        }
+        let sample = pose(p.position.x, p.position.y, yaw);
+        match self.timeline.judge(stamp, arrival, sample) {
+            Verdict::Accept => self.insert_pose(stamp, sample)?,
+            Verdict::Held => {
+                let newest = self.timeline.newest().unwrap_or_default();
+                return Err((
+                    "time_jump",
+                    format!(
+                        "stamp {stamp} is off the timeline (newest {newest}): held until confirmed"
+                    ),
+                ));
+            }
+            Verdict::Repeated => {
+                return Err((
+                    "duplicate",
+                    format!("stamp {stamp} repeated off the timeline"),
+                ));
+            }
+            Verdict::Jump(samples) => {
+                // Confirmed by consecutive samples: the odometry clock really restarted or jumped, and the
+                // adopted packet's anchor pose belongs to the old timeline (tf2 clears on a time jump).
+                let previous_newest = self.poses.newest().map(|(s, _)| s).unwrap_or_default();
+                self.poses.clear();
                 self.tracker.clear();
                 self.intent_arrival = None;
-                tracing::warn!(%previous_newest, %stamp, "odometry jumped back in time: history and intent cleared");
+                self.count("odom", "timeline_reset");
+                for (s, p) in samples {
+                    self.insert_pose(s, p)?;
+                }
+                if self.warnings.allow(("odom", "timeline_reset"), arrival) {
+                    tracing::warn!(%previous_newest, %stamp, "odometry time jump confirmed: history and intent cleared");
+                }
             }
-            Ok(_) => {}
-            Err(e @ InsertError::NonFinite { .. }) => return Err(("non_finite", e.to_string())),
-            Err(e @ InsertError::TooOld { .. }) => return Err(("too_old", e.to_string())),
-            Err(e @ InsertError::Duplicate { .. }) => return Err(("duplicate", e.to_string())),
-            Err(e) => return Err(("rejected", e.to_string())),
         }
         self.odom = Some(OdomSample { arrival, stamp });
         Ok(())
     }
 
+    fn insert_pose(&mut self, stamp: Stamp, sample: Pose) -> Result<(), (&'static str, String)> {
+        match self.poses.insert(stamp, sample) {
+            // The timeline keeps samples within `backward_jump_reset_s` of the newest, so the buffer's own
+            // reset (same threshold) cannot fire; were it to, the history is already consistent again.
+            Ok(_) => Ok(()),
+            Err(e @ InsertError::NonFinite { .. }) => Err(("non_finite", e.to_string())),
+            Err(e @ InsertError::TooOld { .. }) => Err(("too_old", e.to_string())),
+            Err(e @ InsertError::Duplicate { .. }) => Err(("duplicate", e.to_string())),
+            Err(e) => Err(("rejected", e.to_string())),
+        }
+    }
+
+    fn count(&mut self, input: &'static str, reason: &'static str) {
+        *self
+            .rejected
+            .entry(input)
+            .or_default()
+            .entry(reason)
+            .or_default() += 1;
+    }
+
     fn on_scan(&mut self, arrival: MonoNs, payload: &[u8]) -> Result<(), (&'static str, String)> {
         let scan = msg::LaserScan::from_cdr(payload, self.max_len())
             .map_err(|e| ("decode", e.to_string()))?;
+        // Unused beyond validation (staleness is by arrival), but a bad stamp marks a broken sender.
+        ros_stamp(&scan.header)?;
         if !scan.intensities.is_empty() && scan.intensities.len() != scan.ranges.len() {
             return Err((
                 "length_mismatch",
@@ -890,5 +951,139 @@ mod tests {
             Stamp(1100 * MS)
         );
         assert_eq!(stamped.header.frame_id, "base_link");
+    }
+
+    /// The robot clock of these tests starts at a realistic epoch, so 1970 and negative stamps are far off.
+    const EPOCH: i64 = 1_700_000_000_000_000_000;
+
+    /// Odometry every 20 ms for 1 s (stamps on the robot clock at [`EPOCH`]), a scan, and a packet anchored
+    /// at 0.5 s: tracking at 1.01 s.
+    fn tracking_on_epoch(config: &Config) -> Pipeline {
+        let mut p = Pipeline::from_config(config).unwrap();
+        for i in 0..=50 {
+            let t = i * 20 * MS;
+            p.on_input(InputKind::Odometry, t, &odom(EPOCH + t, 1.0, 0.0, 0.0));
+        }
+        p.on_input(InputKind::Scan, 1000 * MS, &scan(EPOCH + 1000 * MS, 4.0));
+        p.on_input(
+            InputKind::Intent,
+            1000 * MS,
+            &straight_path(EPOCH + 500 * MS),
+        );
+        assert_eq!(p.tick(1010 * MS).state, State::Tracking);
+        p
+    }
+
+    fn rejected(p: &Pipeline, input: &str, reason: &str) -> u64 {
+        let status = p.status(0, LoopTiming::default());
+        status
+            .rejected
+            .get(input)
+            .and_then(|r| r.get(reason))
+            .copied()
+            .unwrap_or(0)
+    }
+
+    /// Issue 22, finding 4: one sample stamped in 1970, with a negative second or an hour ahead cleared the
+    /// history and the intent (tracking stopped for about a second).
+    #[test]
+    fn one_stray_odometry_stamp_neither_clears_the_history_nor_stops_tracking() {
+        let mut p = tracking_on_epoch(&config());
+        let strays = [0, -5_000_000_000, EPOCH + 3_600_000 * MS];
+        let mut now = 1000 * MS;
+        for stray in strays {
+            now += 20 * MS;
+            p.on_input(InputKind::Odometry, now, &odom(stray, 1.0, 0.0, 0.0));
+            now += 20 * MS;
+            p.on_input(InputKind::Odometry, now, &odom(EPOCH + now, 1.0, 0.0, 0.0));
+            p.on_input(InputKind::Scan, now, &scan(EPOCH + now, 4.0));
+            assert_eq!(p.tick(now).state, State::Tracking, "after stray {stray}");
+        }
+        assert_eq!(rejected(&p, "odom", "time_jump"), 3);
+        assert_eq!(rejected(&p, "odom", "timeline_reset"), 0);
+        let status = p.status(now, LoopTiming::default());
+        assert_eq!(status.intent_anchor_ns, Some(EPOCH + 500 * MS));
+    }
+
+    /// Finding 4: a replayed sample with a fixed stamp at the real rate kept the daemon in
+    /// `waiting_for_intent` indefinitely (every copy reset the history).
+    #[test]
+    fn a_replayed_fixed_stamp_is_counted_and_never_resets() {
+        let mut p = tracking_on_epoch(&config());
+        let replayed = odom(EPOCH - 5000 * MS, 3.0, 0.0, 0.0);
+        let mut now = 1000 * MS;
+        for i in 0..100 {
+            now += 20 * MS;
+            p.on_input(InputKind::Odometry, now, &odom(EPOCH + now, 1.0, 0.0, 0.0));
+            p.on_input(InputKind::Odometry, now, &replayed);
+            if i % 2 == 0 {
+                p.on_input(InputKind::Scan, now, &scan(EPOCH + now, 4.0));
+            }
+            if i % 15 == 0 {
+                p.on_input(
+                    InputKind::Intent,
+                    now,
+                    &straight_path(EPOCH + now - 300 * MS),
+                );
+            }
+            assert_eq!(p.tick(now).state, State::Tracking, "tick {i}");
+        }
+        assert_eq!(
+            rejected(&p, "odom", "time_jump") + rejected(&p, "odom", "duplicate"),
+            100
+        );
+        assert_eq!(rejected(&p, "odom", "timeline_reset"), 0);
+    }
+
+    /// Finding 4: a real clock restart (a bag loops) is still adopted — once consecutive samples confirm it.
+    #[test]
+    fn a_confirmed_time_jump_clears_the_history_and_the_intent() {
+        let mut p = tracking_on_epoch(&config());
+        let restarted = 100 * 1000 * MS;
+        let mut now = 1000 * MS;
+        for i in 0..3 {
+            now += 20 * MS;
+            p.on_input(
+                InputKind::Odometry,
+                now,
+                &odom(restarted + i * 20 * MS, 0.0, 0.0, 0.0),
+            );
+            p.on_input(InputKind::Scan, now, &scan(EPOCH + now, 4.0));
+            let state = p.tick(now).state;
+            if i < 2 {
+                assert_eq!(state, State::Tracking, "held sample {i}");
+            } else {
+                assert_eq!(state, State::WaitingForIntent, "jump adopted");
+            }
+        }
+        assert_eq!(rejected(&p, "odom", "timeline_reset"), 1);
+        assert_eq!(rejected(&p, "odom", "time_jump"), 2);
+        // The new timeline's history holds the confirming samples: a packet on it is adopted.
+        p.on_input(InputKind::Intent, now, &straight_path(restarted + 20 * MS));
+        assert_eq!(p.tick(now + 10 * MS).state, State::Tracking);
+    }
+
+    /// Finding 4: a finite but absurd position was accepted uncounted; scan stamps were not checked at all.
+    #[test]
+    fn absurd_positions_and_scan_stamps_are_refused() {
+        let mut p = tracking_on_epoch(&config());
+        p.on_input(
+            InputKind::Odometry,
+            1020 * MS,
+            &odom(EPOCH + 1020 * MS, 1e300, 0.0, 0.0),
+        );
+        p.on_input(
+            InputKind::Odometry,
+            1020 * MS,
+            &odom(EPOCH + 1020 * MS, 0.0, -2e7, 0.0),
+        );
+        assert_eq!(rejected(&p, "odom", "out_of_range"), 2);
+        let mut bad = msg::LaserScan::from_cdr(&scan(EPOCH, 4.0), 1 << 20).unwrap();
+        bad.header.stamp.nanosec = 2_000_000_000;
+        p.on_input(InputKind::Scan, 1020 * MS, &bad.to_cdr());
+        assert_eq!(rejected(&p, "scan", "bad_stamp"), 1);
+        let out = p.tick(1030 * MS);
+        assert_eq!(out.state, State::Tracking);
+        assert!(out.command.is_finite());
     }
 }

@@ -320,14 +320,14 @@ impl Replay {
     }
 
     /// The status the runtime would have published at `at`: the pipeline's part recomputed, the loop's
-    /// wall-clock timing and the runtime's queue/recorder counters taken from the recorded message (the
+    /// wall-clock timing and the runtime's admission/feedback/recorder counters taken from the recorded message (the
     /// pipeline cannot know them).
     fn status(&self, at: MonoNs, recorded: &[u8]) -> Vec<u8> {
         let recorded: serde_json::Value = serde_json::from_slice(recorded).unwrap_or_default();
         let timing: LoopTiming =
             serde_json::from_value(recorded["loop"].clone()).unwrap_or_default();
         let mut status = self.pipeline.status(at, timing);
-        for (input, reason) in RUNTIME_COUNTERS {
+        for (input, reason) in runtime_counters() {
             if let Some(n) = recorded["rejected"][input][reason].as_u64() {
                 status.rejected.entry(input).or_default().insert(reason, n);
             }
@@ -342,9 +342,18 @@ impl Replay {
     }
 }
 
-/// The status counters the runtime adds to the pipeline's, as (input, reason).
-const RUNTIME_COUNTERS: [(&str, &str); 3] = [
-    ("queue", "queue_full"),
-    ("recorder", "dropped"),
-    ("recorder", "io_errors"),
-];
+/// The status counters the runtime adds to the pipeline's, as (input, reason): admission refusals (the
+/// pipeline never sees those payloads), dropped feedback, the recorder's own.
+fn runtime_counters() -> impl Iterator<Item = (&'static str, &'static str)> {
+    use crate::admission::Refusal;
+    use crate::pipeline::InputKind;
+    [InputKind::Odometry, InputKind::Scan, InputKind::Intent]
+        .into_iter()
+        .flat_map(|k| Refusal::ALL.map(|r| (k.as_str(), r.as_str())))
+        .chain([
+            ("publish", "subgoal_dropped"),
+            ("publish", "status_dropped"),
+            ("recorder", "dropped"),
+            ("recorder", "io_errors"),
+        ])
+}

@@ -1,39 +1,67 @@
 //! The daemon's I/O shell around the [`Pipeline`]: a Zenoh session, non-blocking subscribers, a fixed-rate
 //! control loop, systemd notifications and a clean stop.
 //!
-//! Subscriber callbacks only stamp the arrival time and `try_send` the payload into a bounded queue (a full
-//! queue drops and counts, it never blocks Zenoh). The control loop drains the queue into the pipeline, ticks
-//! it and publishes; it is the only place the pipeline is touched, so the pipeline needs no locks. With
-//! `recorder.enabled`, every drained input (at its arrival time, in processing order) and every output (at
-//! its tick time) goes to the flight recorder, in the order the pipeline saw them, which is what makes
-//! `asyncshield replay` exact.
+//! Subscriber callbacks only stamp the arrival time, check the payload's length and hand it to the
+//! per-input [`Admission`] (its own bounded queue and rate limit per key; a refusal drops and counts, it
+//! never blocks Zenoh, and an oversized payload is never copied). The control loop drains the queues into
+//! the pipeline, ticks it and publishes `cmd_vel` itself (drop on congestion, real-time priority, express);
+//! the sub-goal and the status go to a publisher thread through a bounded channel, dropped and counted
+//! when it is full, so a peer that stops reading (and the blocking traffic Zenoh routes to it) can delay
+//! feedback but never a tick. The loop is the only place the pipeline is touched, so the pipeline needs no
+//! locks. With `recorder.enabled`, every drained input (at its arrival time, in processing order) and every
+//! output (at its tick time) goes to the flight recorder, in the order the pipeline saw them, which is what
+//! makes `asyncshield replay` exact.
 
-use crate::config::Config;
-use crate::pipeline::{InputKind, MonoNs, Pipeline, TickOutput};
+use crate::admission::Admission;
+use crate::config::{Config, ZENOH_MESSAGE_OVERHEAD_BYTES};
+use crate::pipeline::{InputKind, MonoNs, Pipeline, TickOutput, WarnLimiter};
 use crate::recorder::{Channel, Recorder};
 use crate::status::LoopTiming;
 use anyhow::{Context, anyhow};
 use std::future::Future;
-use std::sync::Arc;
-use std::sync::atomic::{AtomicU64, Ordering};
-use tokio::sync::mpsc;
+use std::sync::atomic::Ordering;
+use std::sync::mpsc::{SyncSender, TrySendError};
+use std::sync::{Arc, Mutex, MutexGuard, PoisonError};
 use tokio::time::{Instant, MissedTickBehavior};
+use zenoh::Wait;
 use zenoh::qos::{CongestionControl, Priority};
-
-/// Payloads waiting for the next tick; beyond this, inputs are dropped and counted (`queue_full`).
-const INPUT_QUEUE_LEN: usize = 1024;
 
 /// Zero commands published on shutdown, one per tick period, so a lossy link still delivers one.
 const SHUTDOWN_ZERO_COMMANDS: usize = 3;
 
-/// One payload and when it arrived.
-struct Arrival {
-    kind: InputKind,
-    at: MonoNs,
-    payload: Vec<u8>,
+/// Sub-goal and status messages waiting for the publisher thread; beyond this they are dropped and
+/// counted (`publish.subgoal_dropped`, `publish.status_dropped`).
+const FEEDBACK_QUEUE_LEN: usize = 16;
+
+/// Where the daemon listens without a Zenoh config file or `--listen`: loopback only, any free port.
+pub const DEFAULT_LISTEN: &str = "tcp/127.0.0.1:0";
+
+/// Reconnection to a lost `connect` endpoint (a router restarting): first retry after 100 ms, then
+/// doubling up to 500 ms, so control resumes well within a second of the router's return. The shipped
+/// `deploy/zenoh-*.json5` files carry the same values.
+pub const CONNECT_RETRY_JSON5: &str =
+    "{ period_init_ms: 100, period_max_ms: 500, period_increase_factor: 2 }";
+
+/// Zenoh's maximum received (defragmented) message for this configuration: larger ones are dropped by
+/// Zenoh before they are ever assembled in memory.
+pub fn max_zenoh_message_bytes(config: &Config) -> usize {
+    config
+        .input
+        .max_payload_bytes
+        .saturating_add(ZENOH_MESSAGE_OVERHEAD_BYTES)
+}
+
+fn insert(zc: &mut zenoh::Config, key: &str, json5: &str, what: &str) -> anyhow::Result<()> {
+    zc.insert_json5(key, json5)
+        .map_err(|e| anyhow!("{what}: {e}"))
 }
 
 /// Builds the Zenoh configuration: the user's file (if any) plus the endpoints and mode from our config.
+///
+/// Without a file the session is safe by default: in peer mode it listens on [`DEFAULT_LISTEN`] (loopback
+/// only) unless `zenoh.listen` says otherwise, multicast scouting follows `zenoh.multicast_scouting`
+/// (default off), and reconnection follows [`CONNECT_RETRY_JSON5`]. Either way Zenoh's maximum received
+/// message size is held to [`max_zenoh_message_bytes`] (a file may set it lower, never higher).
 ///
 /// # Errors
 /// When the file cannot be read or a value is rejected by Zenoh.
@@ -45,25 +73,129 @@ pub fn zenoh_config(config: &Config) -> anyhow::Result<zenoh::Config> {
             .with_context(|| format!("zenoh config {}", path.display()))?,
         None => {
             let mut zc = zenoh::Config::default();
-            zc.insert_json5("mode", &serde_json::to_string(&z.mode)?)
-                .map_err(|e| anyhow!("zenoh.mode: {e}"))?;
-            zc.insert_json5(
+            insert(
+                &mut zc,
+                "mode",
+                &serde_json::to_string(&z.mode)?,
+                "zenoh.mode",
+            )?;
+            insert(
+                &mut zc,
                 "scouting/multicast/enabled",
                 &z.multicast_scouting.to_string(),
-            )
-            .map_err(|e| anyhow!("zenoh.multicast_scouting: {e}"))?;
+                "zenoh.multicast_scouting",
+            )?;
+            insert(
+                &mut zc,
+                "connect/retry",
+                CONNECT_RETRY_JSON5,
+                "connect/retry",
+            )?;
+            if z.mode == "peer" && z.listen.is_empty() {
+                insert(
+                    &mut zc,
+                    "listen/endpoints",
+                    &serde_json::to_string(&[DEFAULT_LISTEN])?,
+                    "zenoh.listen",
+                )?;
+            }
             zc
         }
     };
     if !z.connect.is_empty() {
-        zc.insert_json5("connect/endpoints", &serde_json::to_string(&z.connect)?)
-            .map_err(|e| anyhow!("zenoh.connect: {e}"))?;
+        insert(
+            &mut zc,
+            "connect/endpoints",
+            &serde_json::to_string(&z.connect)?,
+            "zenoh.connect",
+        )?;
     }
     if !z.listen.is_empty() {
-        zc.insert_json5("listen/endpoints", &serde_json::to_string(&z.listen)?)
-            .map_err(|e| anyhow!("zenoh.listen: {e}"))?;
+        insert(
+            &mut zc,
+            "listen/endpoints",
+            &serde_json::to_string(&z.listen)?,
+            "zenoh.listen",
+        )?;
+    }
+    let bound = max_zenoh_message_bytes(config);
+    let current = zc
+        .get_json("transport/link/rx/max_message_size")
+        .ok()
+        .and_then(|v| v.parse::<usize>().ok())
+        .unwrap_or(usize::MAX);
+    if current > bound {
+        insert(
+            &mut zc,
+            "transport/link/rx/max_message_size",
+            &bound.to_string(),
+            "transport/link/rx/max_message_size",
+        )?;
     }
     Ok(zc)
+}
+
+/// The admission queues and the warnings their refusals log, shared by the callbacks and the loop.
+struct Gate {
+    admission: Admission,
+    warnings: WarnLimiter,
+}
+
+/// Never panics: a callback that panicked mid-offer left the queues consistent (each offer is one push).
+fn lock(gate: &Mutex<Gate>) -> MutexGuard<'_, Gate> {
+    gate.lock().unwrap_or_else(PoisonError::into_inner)
+}
+
+/// What the publisher thread sends.
+#[derive(Clone, Copy)]
+enum Feedback {
+    Subgoal = 0,
+    Status = 1,
+}
+
+/// The sub-goal and status publishers on their own thread (a Zenoh put is synchronous and may wait on a
+/// congested peer's queue); the control loop only ever `try_send`s to it.
+struct FeedbackSender {
+    tx: SyncSender<(Feedback, Vec<u8>)>,
+    dropped: [u64; 2],
+}
+
+impl FeedbackSender {
+    fn spawn(
+        subgoal: zenoh::pubsub::Publisher<'static>,
+        status: zenoh::pubsub::Publisher<'static>,
+        warn_interval_s: f64,
+        start: Instant,
+    ) -> anyhow::Result<Self> {
+        let (tx, rx) = std::sync::mpsc::sync_channel::<(Feedback, Vec<u8>)>(FEEDBACK_QUEUE_LEN);
+        std::thread::Builder::new()
+            .name("asyncshield-feedback".into())
+            .spawn(move || {
+                let mut warnings = WarnLimiter::new(warn_interval_s);
+                // Ends when the control loop drops the sender.
+                while let Ok((which, payload)) = rx.recv() {
+                    let publisher = match which {
+                        Feedback::Subgoal => &subgoal,
+                        Feedback::Status => &status,
+                    };
+                    let now = start.elapsed().as_nanos() as MonoNs;
+                    put(publisher, payload, &mut warnings, now);
+                }
+            })
+            .context("starting the feedback publisher thread")?;
+        Ok(Self {
+            tx,
+            dropped: [0; 2],
+        })
+    }
+
+    fn send(&mut self, which: Feedback, payload: Vec<u8>) {
+        if let Err(TrySendError::Full(_) | TrySendError::Disconnected(_)) =
+            self.tx.try_send((which, payload))
+        {
+            self.dropped[which as usize] += 1;
+        }
+    }
 }
 
 fn notify(states: &[sd_notify::NotifyState<'_>]) {
@@ -82,35 +214,70 @@ pub async fn run(
     mut pipeline: Pipeline,
     shutdown: impl Future<Output = ()>,
 ) -> anyhow::Result<()> {
-    let session = zenoh::open(zenoh_config(&config)?)
+    let zc = zenoh_config(&config)?;
+    let z = &config.zenoh;
+    if z.config_file.is_none() {
+        let listen = if z.listen.is_empty() && z.mode == "peer" {
+            vec![DEFAULT_LISTEN.to_owned()]
+        } else {
+            z.listen.clone()
+        };
+        let loopback_only = listen
+            .iter()
+            .all(|e| e.contains("/127.0.0.1:") || e.contains("/[::1]:"));
+        tracing::info!(
+            ?listen,
+            multicast_scouting = z.multicast_scouting,
+            loopback_only,
+            "no zenoh config file: {}",
+            if loopback_only && !z.multicast_scouting {
+                "reachable from this host only (loopback, no multicast scouting); `--listen tcp/0.0.0.0:7447` opens it to the network"
+            } else {
+                "reachable from the network without authentication; see deploy/zenoh-secure*.json5"
+            }
+        );
+    }
+    let session = zenoh::open(zc)
         .await
         .map_err(|e| anyhow!("opening zenoh session: {e}"))?;
     let start = Instant::now();
     let mut recorder = start_recorder(&config);
-    let (tx, mut rx) = mpsc::channel::<Arrival>(INPUT_QUEUE_LEN);
-    let dropped = Arc::new(AtomicU64::new(0));
+    let gate = Arc::new(Mutex::new(Gate {
+        admission: Admission::new(&config),
+        warnings: WarnLimiter::new(config.control.warn_interval_s),
+    }));
     let mut subscribers = Vec::new();
     for (kind, key) in [
         (InputKind::Odometry, &config.keys.odom),
         (InputKind::Scan, &config.keys.scan),
         (InputKind::Intent, &config.keys.intent),
     ] {
-        let (tx, dropped) = (tx.clone(), Arc::clone(&dropped));
+        let gate = Arc::clone(&gate);
         let key = config.key(key);
         let subscriber = session
             .declare_subscriber(key.clone())
             .callback(move |sample| {
                 let at = start.elapsed().as_nanos() as MonoNs;
-                let payload = sample.payload().to_bytes().into_owned();
-                if tx.try_send(Arrival { kind, at, payload }).is_err() {
-                    dropped.fetch_add(1, Ordering::Relaxed);
+                let payload = sample.payload();
+                let mut g = lock(&gate);
+                // The length is known without copying: an oversized payload is refused here, uncopied.
+                if let Err(refusal) = g
+                    .admission
+                    .offer(kind, at, payload.len(), || payload.to_bytes().into_owned())
+                    && g.warnings.allow((kind.as_str(), refusal.as_str()), at)
+                {
+                    tracing::warn!(
+                        input = kind.as_str(),
+                        reason = refusal.as_str(),
+                        len = payload.len(),
+                        "input not admitted"
+                    );
                 }
             })
             .await
             .map_err(|e| anyhow!("subscribing to {key}: {e}"))?;
         subscribers.push(subscriber);
     }
-    drop(tx);
     let cmd_vel_key = config.key(&config.keys.cmd_vel);
     let cmd_vel = session
         .declare_publisher(cmd_vel_key.clone())
@@ -126,8 +293,12 @@ pub async fn run(
         .map_err(|e| anyhow!("declaring subgoal: {e}"))?;
     let status = session
         .declare_publisher(config.key(&config.keys.status))
+        .congestion_control(CongestionControl::Drop)
         .await
         .map_err(|e| anyhow!("declaring status: {e}"))?;
+    let mut feedback =
+        FeedbackSender::spawn(subgoal, status, config.control.warn_interval_s, start)?;
+    let mut warnings = WarnLimiter::new(config.control.warn_interval_s);
 
     tracing::info!(zid = %session.zid(), mode = ?config.control.mode, rate_hz = config.control.rate_hz, "asyncshield running");
     notify(&[
@@ -151,7 +322,8 @@ pub async fn run(
                 let tick_start = Instant::now();
                 let expected = (tick_start - start).as_nanos() / period.as_nanos();
                 timing.missed_ticks = (expected as u64).saturating_sub(timing.ticks);
-                while let Ok(input) = rx.try_recv() {
+                let inputs = lock(&gate).admission.drain();
+                for input in inputs {
                     pipeline.on_input(input.kind, input.at, &input.payload);
                     if let Some(r) = &mut recorder {
                         r.record(input.kind.into(), input.at, input.payload);
@@ -160,16 +332,16 @@ pub async fn run(
                 // Read after draining, so every input this tick consumed arrived no later than `now`.
                 let now = start.elapsed().as_nanos() as MonoNs;
                 let TickOutput { state, cmd_vel: command, subgoal_msg, .. } = pipeline.tick(now);
-                put(&cmd_vel, &command).await;
-                if let Some(goal) = &subgoal_msg {
-                    put(&subgoal, goal).await;
-                }
+                put(&cmd_vel, command.clone(), &mut warnings, now);
                 if let Some(r) = &mut recorder {
                     // The cmd_vel record marks the tick: replay ticks at its time.
                     r.record(Channel::CmdVel, now, command);
-                    if let Some(goal) = subgoal_msg {
-                        r.record(Channel::Subgoal, now, goal);
+                    if let Some(goal) = &subgoal_msg {
+                        r.record(Channel::Subgoal, now, goal.clone());
                     }
+                }
+                if let Some(goal) = subgoal_msg {
+                    feedback.send(Feedback::Subgoal, goal);
                 }
                 notify(&[sd_notify::NotifyState::Watchdog]);
                 if state != last_state {
@@ -182,9 +354,13 @@ pub async fn run(
                 timing.max_tick_us = timing.max_tick_us.max(compute_us);
                 if timing.ticks % status_every == 0 {
                     let mut s = pipeline.status(now, timing);
-                    let queue_full = dropped.load(Ordering::Relaxed);
-                    if queue_full > 0 {
-                        s.rejected.entry("queue").or_default().insert("queue_full", queue_full);
+                    for (input, reasons) in lock(&gate).admission.counters() {
+                        s.rejected.entry(input).or_default().extend(reasons);
+                    }
+                    for (reason, n) in [("subgoal_dropped", feedback.dropped[0]), ("status_dropped", feedback.dropped[1])] {
+                        if n > 0 {
+                            s.rejected.entry("publish").or_default().insert(reason, n);
+                        }
                     }
                     if let Some(r) = &recorder {
                         let c = r.counters();
@@ -196,10 +372,10 @@ pub async fn run(
                         }
                     }
                     let json = s.to_json();
-                    put(&status, &json).await;
                     if let Some(r) = &mut recorder {
-                        r.record(Channel::Status, now, json);
+                        r.record(Channel::Status, now, json.clone());
                     }
+                    feedback.send(Feedback::Status, json);
                 }
             }
         }
@@ -213,7 +389,7 @@ pub async fn run(
     for i in 0..SHUTDOWN_ZERO_COMMANDS {
         let now = start.elapsed().as_nanos() as MonoNs;
         let zero = pipeline.zero_cmd_vel(now);
-        put(&cmd_vel, &zero).await;
+        put(&cmd_vel, zero.clone(), &mut warnings, now);
         if let Some(r) = &mut recorder {
             r.record(Channel::ShutdownCmdVel, now, zero);
         }
@@ -224,6 +400,8 @@ pub async fn run(
     if let Some(r) = recorder {
         finish_recorder(r).await;
     }
+    // The publisher thread ends once its queue is empty; it is not waited for (it may be stuck on a peer).
+    drop(feedback);
     drop(subscribers);
     session
         .close()
@@ -262,8 +440,17 @@ async fn finish_recorder(recorder: Recorder) {
     }
 }
 
-async fn put(publisher: &zenoh::pubsub::Publisher<'_>, payload: &[u8]) {
-    if let Err(e) = publisher.put(payload.to_vec()).await {
+/// Publishes (synchronously: a Zenoh put never yields) and logs a failure at most once per
+/// `control.warn_interval_s` and key.
+fn put(
+    publisher: &zenoh::pubsub::Publisher<'_>,
+    payload: Vec<u8>,
+    warnings: &mut WarnLimiter,
+    now: MonoNs,
+) {
+    if let Err(e) = publisher.put(payload).wait()
+        && warnings.allow(("publish", "failed"), now)
+    {
         tracing::warn!(key = %publisher.key_expr(), cause = %e, "publish failed");
     }
 }

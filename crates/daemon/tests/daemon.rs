@@ -452,6 +452,9 @@ mod loopback {
             ("asyncshield/intent", vec![]),
         ] {
             session.put(key, payload).await.unwrap();
+            // Two control periods apart: a scan queue keeps only the newest two (admission), so the robot's
+            // own next scans must not push a bad one out before a tick has taken it.
+            tokio::time::sleep(Duration::from_millis(100)).await;
         }
         status
             .wait_for("rejections counted", Duration::from_secs(5), |m| {
@@ -1242,4 +1245,657 @@ fn the_deploy_unit_passes_systemd_analyze_verify() {
         out.status.success() && report.trim().is_empty(),
         "systemd-analyze verify: {report}"
     );
+}
+
+/// A Zenoh client of the daemon (or router) on `port`: it only talks through that one node, so what it
+/// publishes is routed by it.
+async fn client_with(mut zc: zenoh::Config, port: u16) -> zenoh::Session {
+    zc.insert_json5("mode", "\"client\"").unwrap();
+    zc.insert_json5("scouting/multicast/enabled", "false")
+        .unwrap();
+    zc.insert_json5("connect/endpoints", &format!("[\"tcp/127.0.0.1:{port}\"]"))
+        .unwrap();
+    zenoh::open(zc).await.unwrap()
+}
+
+/// Every status received, in order, as JSON.
+fn statuses(status: &Inbox) -> Vec<serde_json::Value> {
+    status
+        .all()
+        .iter()
+        .map(|(_, p)| serde_json::from_slice(p).unwrap())
+        .collect()
+}
+
+// Issue 22: hostile and broken peers must not take the robot's control away.
+mod hostile {
+    use super::*;
+    use zenoh::Wait;
+    use zenoh::qos::CongestionControl;
+
+    /// Garbage on `asyncshield/intent` as fast as two threads can put it, until `stop`.
+    fn flood(
+        session: &zenoh::Session,
+        key: &'static str,
+        stop: &Arc<std::sync::atomic::AtomicBool>,
+    ) -> Vec<std::thread::JoinHandle<u64>> {
+        (0..2)
+            .map(|_| {
+                let (session, stop) = (session.clone(), Arc::clone(stop));
+                std::thread::spawn(move || {
+                    let publisher = session.declare_publisher(key).wait().unwrap();
+                    let mut sent = 0;
+                    while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+                        publisher.put(vec![0u8, 1, 0, 0]).wait().unwrap();
+                        sent += 1;
+                    }
+                    sent
+                })
+            })
+            .collect()
+    }
+
+    /// Finding 1: one shared queue let a garbage flood on the intent key starve odometry and scans.
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn a_flood_on_one_key_costs_only_that_keys_messages() {
+        let port = free_port();
+        let mut config = daemon_config(port);
+        // A slow loop makes the old shared queue's overflow certain: 2 Hz ticks drain it twice a second
+        // (and 10 scans arrive per tick, so they get a queue to match).
+        config.control.rate_hz = 2.0;
+        config.input.scan_queue_len = 16;
+        let daemon = Daemon::start(config);
+        let (session, _cmd_vel, status, _subs) = connected(port).await;
+        let robot = Robot::start(&session);
+        wait_state(&status, "waiting_for_intent").await;
+        let attacker = peer(port).await;
+        let stop = Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let before = status.len();
+        let flooders = flood(&attacker, "asyncshield/intent", &stop);
+        tokio::time::sleep(Duration::from_secs(4)).await;
+        stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        let sent: u64 = flooders.into_iter().map(|t| t.join().unwrap()).sum();
+        let during = statuses(&status)[before..].to_vec();
+        eprintln!(
+            "flood: {sent} messages in 4 s ({:.0}/s), {} statuses",
+            sent as f64 / 4.0,
+            during.len()
+        );
+        assert!(
+            sent > 20_000,
+            "the flood was too thin to prove anything: {sent}"
+        );
+        assert!(during.len() >= 6, "{during:?}");
+        for s in &during {
+            assert_eq!(
+                s["state"], "waiting_for_intent",
+                "the flood cost the sensors: {s}"
+            );
+        }
+        let last = during.last().unwrap();
+        let rejected = &last["rejected"];
+        assert!(
+            rejected["intent"]["rate_limited"].as_u64().unwrap() > 10_000,
+            "{last}"
+        );
+        assert!(
+            rejected.get("odom").is_none() && rejected.get("scan").is_none(),
+            "{last}"
+        );
+        assert_eq!(last["loop"]["missed_ticks"], 0, "{last}");
+        drop(robot);
+        daemon.stop().await;
+        attacker.close().await.unwrap();
+        session.close().await.unwrap();
+    }
+
+    /// Finding 2: the size bound is applied to the payload's length in the callback, before a copy.
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn an_oversized_payload_is_refused_in_the_callback() {
+        let port = free_port();
+        let daemon = Daemon::start(daemon_config(port));
+        let (session, _cmd_vel, status, _subs) = connected(port).await;
+        let big = Config::default().input.max_payload_bytes + 1;
+        session
+            .put("scan", vec![0u8; big])
+            .congestion_control(CongestionControl::Block)
+            .await
+            .unwrap();
+        status
+            .wait_for("too_large counted", Duration::from_secs(5), |m| {
+                m.last().is_some_and(|(_, p)| {
+                    let v: serde_json::Value = serde_json::from_slice(p).unwrap();
+                    v["rejected"]["scan"]["too_large"] == 1
+                })
+            })
+            .await;
+        let last = status.last_json().unwrap();
+        assert!(last["rejected"]["scan"].get("decode").is_none(), "{last}");
+        daemon.stop().await;
+        session.close().await.unwrap();
+    }
+
+    fn peak_rss_kib(pid: u32) -> u64 {
+        let text = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap();
+        text.lines()
+            .find_map(|l| l.strip_prefix("VmHWM:"))
+            .and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
+            .unwrap()
+    }
+
+    /// Finding 2: a 64 MiB message is dropped by Zenoh itself (its maximum received message size follows
+    /// `input.max_payload_bytes`), so the daemon's memory never holds it.
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn a_huge_message_never_reaches_the_daemons_memory() {
+        use std::process::{Command, Stdio};
+        let port = free_port();
+        let mut child = Command::new(env!("CARGO_BIN_EXE_asyncshield"))
+            .args(["run", "--policy", FIXTURE, "--listen"])
+            .arg(format!("tcp/127.0.0.1:{port}"))
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap();
+        let (session, _cmd_vel, status, _subs) = connected(port).await;
+        let robot = Robot::start(&session);
+        wait_state(&status, "waiting_for_intent").await;
+        let before = peak_rss_kib(child.id());
+        let huge = session
+            .declare_publisher("scan")
+            .congestion_control(CongestionControl::Block)
+            .await
+            .unwrap();
+        huge.put(vec![7u8; 64 << 20]).await.unwrap();
+        // Long enough for 64 MiB over loopback, and for the daemon to have copied it if it were to.
+        tokio::time::sleep(Duration::from_secs(3)).await;
+        let after = peak_rss_kib(child.id());
+        eprintln!("daemon peak RSS {before} KiB before, {after} KiB after a 64 MiB message");
+        assert_eq!(
+            state(&status),
+            "waiting_for_intent",
+            "{:?}",
+            status.last_json()
+        );
+        assert!(
+            after < before + 16 * 1024,
+            "peak RSS grew from {before} to {after} KiB"
+        );
+        drop(robot);
+        let exit = signal_and_wait(&mut child, "TERM").await;
+        assert_eq!(exit.code(), Some(0));
+        session.close().await.unwrap();
+    }
+
+    /// Spawns `asyncshield run` with `config` (written beside it in `dir`), output discarded.
+    fn spawn_daemon(dir: &std::path::Path, name: &str, config: &Config) -> std::process::Child {
+        let file = dir.join(format!("{name}.toml"));
+        std::fs::write(&file, config.to_toml()).unwrap();
+        std::process::Command::new(env!("CARGO_BIN_EXE_asyncshield"))
+            .arg("run")
+            .arg("--config")
+            .arg(&file)
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .unwrap()
+    }
+
+    /// Finding 3: a peer that stops reading (SIGSTOP), subscribed to the status and the sub-goal, with
+    /// blocking-mode traffic routed to it through the daemon, froze the tick on the status / sub-goal
+    /// publication: one tick lasted ~5 s, with no `cmd_vel` at all. Every node is its own process here (Zenoh
+    /// shares its runtime threads within a process, so an in-process stalled peer would stall the observer).
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn a_stopped_subscriber_never_stalls_the_control_loop() {
+        let dir = tempfile::tempdir().unwrap();
+        let port = free_port();
+        let mut daemon = spawn_daemon(dir.path(), "daemon", &daemon_config(port));
+        let (session, cmd_vel, status, _subs) = connected(port).await;
+        let robot = Robot::start(&session);
+        wait_state(&status, "waiting_for_intent").await;
+        tokio::time::sleep(Duration::from_millis(500)).await;
+        let intent = session
+            .declare_publisher("asyncshield/intent")
+            .await
+            .unwrap();
+        intent.put(path(robot.stamp() - 200_000_000)).await.unwrap();
+        wait_state(&status, "tracking").await;
+
+        // The stopped peer: a second daemon, a client of the first, whose inputs are the first's status
+        // and sub-goal (and a `junk` key), its outputs elsewhere. Subscribed, then SIGSTOPped.
+        let mut stalled = Config::default();
+        stalled.policy.file = Some(FIXTURE.into());
+        stalled.zenoh.mode = "client".into();
+        stalled.zenoh.connect = vec![format!("tcp/127.0.0.1:{port}")];
+        stalled.keys.odom = "asyncshield/status".into();
+        stalled.keys.scan = "asyncshield/subgoal".into();
+        stalled.keys.intent = "junk".into();
+        stalled.keys.cmd_vel = "stalled/cmd_vel".into();
+        stalled.keys.subgoal = "stalled/subgoal".into();
+        stalled.keys.status = "stalled/status".into();
+        let mut stopped = spawn_daemon(dir.path(), "stalled", &stalled);
+        let (stalled_status, _ss) = Inbox::subscribe(&session, "stalled/status").await;
+        stalled_status
+            .wait_for("the stalled peer up", Duration::from_secs(10), |m| {
+                !m.is_empty()
+            })
+            .await;
+        let stop_it = std::process::Command::new("kill")
+            .args(["-STOP", &stopped.id().to_string()])
+            .status()
+            .unwrap();
+        assert!(stop_it.success());
+
+        // Blocking-mode traffic for it, routed through the daemon.
+        let pusher = client_with(zenoh::Config::default(), port).await;
+        let stop = Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let pushing = {
+            let (pusher, stop) = (pusher.clone(), Arc::clone(&stop));
+            std::thread::spawn(move || {
+                let publisher = pusher
+                    .declare_publisher("junk")
+                    .congestion_control(CongestionControl::Block)
+                    .wait()
+                    .unwrap();
+                while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+                    let _ = publisher.put(vec![3u8; 32 << 10]).wait();
+                }
+            })
+        };
+        let t0 = Instant::now();
+        let end = t0 + Duration::from_secs(6);
+        while Instant::now() < end {
+            intent.put(path(robot.stamp() - 200_000_000)).await.unwrap();
+            tokio::time::sleep(Duration::from_millis(200)).await;
+        }
+        let received: Vec<Instant> = cmd_vel
+            .all()
+            .iter()
+            .map(|(t, _)| *t)
+            .filter(|t| *t > t0)
+            .collect();
+        let gap = received
+            .windows(2)
+            .map(|w| w[1] - w[0])
+            .max()
+            .unwrap_or(Duration::MAX);
+        eprintln!(
+            "{} commands in 6 s with a stopped subscriber, largest gap {gap:?}",
+            received.len()
+        );
+        stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        stopped.kill().unwrap();
+        stopped.wait().unwrap();
+        pushing.join().unwrap();
+        // Generous on a loaded machine; the blocked publication held a tick for ~5 s.
+        assert!(received.len() >= 80, "{} commands in 6 s", received.len());
+        assert!(gap < Duration::from_millis(500), "largest gap {gap:?}");
+        status
+            .wait_for("a status after the stall", Duration::from_secs(10), |m| {
+                m.last().is_some_and(|(t, _)| *t > end)
+            })
+            .await;
+        let last = status.last_json().unwrap();
+        assert!(
+            last["loop"]["missed_ticks"].as_u64().unwrap() <= 2,
+            "{last}"
+        );
+        drop(robot);
+        let exit = signal_and_wait(&mut daemon, "TERM").await;
+        assert_eq!(exit.code(), Some(0));
+        for s in [pusher, session] {
+            s.close().await.unwrap();
+        }
+    }
+}
+
+// Issue 22: safe defaults, the shipped Zenoh configs, TLS and reconnection.
+mod defaults {
+    use super::*;
+    use asyncshield_daemon::runtime::{
+        CONNECT_RETRY_JSON5, DEFAULT_LISTEN, max_zenoh_message_bytes, zenoh_config,
+    };
+
+    const DEPLOY: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../deploy/");
+
+    fn json(zc: &zenoh::Config, key: &str) -> serde_json::Value {
+        serde_json::from_str(&zc.get_json(key).unwrap()).unwrap()
+    }
+
+    /// Finding 5: without a Zenoh config file the daemon listened on every interface and answered
+    /// multicast scouting; finding 2: Zenoh's maximum message size was its default 1 GiB.
+    #[test]
+    fn without_a_zenoh_file_the_daemon_is_loopback_only_and_bounded() {
+        let config = Config::default();
+        let zc = zenoh_config(&config).unwrap();
+        assert_eq!(
+            json(&zc, "listen/endpoints"),
+            serde_json::json!([DEFAULT_LISTEN])
+        );
+        assert_eq!(json(&zc, "scouting/multicast/enabled"), false);
+        assert_eq!(
+            json(&zc, "transport/link/rx/max_message_size"),
+            max_zenoh_message_bytes(&config)
+        );
+        assert_eq!(max_zenoh_message_bytes(&config), (1 << 20) + 4096);
+        let retry = json(&zc, "connect/retry");
+        assert_eq!(retry["period_max_ms"], 500, "{retry}");
+        // `--listen` opens it up, and replaces the loopback default.
+        let mut open = config.clone();
+        open.zenoh.listen = vec!["tcp/0.0.0.0:7447".into()];
+        let zc = zenoh_config(&open).unwrap();
+        assert_eq!(
+            json(&zc, "listen/endpoints"),
+            serde_json::json!(["tcp/0.0.0.0:7447"])
+        );
+        // A smaller payload bound tightens Zenoh's; a file's larger limit is lowered to it.
+        let mut small = config.clone();
+        small.input.max_payload_bytes = 65_536;
+        small.zenoh.config_file = Some(format!("{DEPLOY}zenoh-secure.json5").into());
+        let zc = zenoh_config(&small).unwrap();
+        assert_eq!(
+            json(&zc, "transport/link/rx/max_message_size"),
+            65_536 + 4096
+        );
+    }
+
+    /// The shipped Zenoh configs bound the message size to the default payload bound and reconnect fast.
+    #[test]
+    fn shipped_zenoh_configs_bound_messages_and_reconnect_within_a_second() {
+        let expected_retry: serde_json::Value = {
+            let mut zc = zenoh::Config::default();
+            zc.insert_json5("connect/retry", CONNECT_RETRY_JSON5)
+                .unwrap();
+            json(&zc, "connect/retry")
+        };
+        for file in ["zenoh-secure.json5", "zenoh-secure-tls.json5"] {
+            let zc = zenoh::Config::from_file(format!("{DEPLOY}{file}")).unwrap();
+            assert_eq!(
+                json(&zc, "transport/link/rx/max_message_size"),
+                max_zenoh_message_bytes(&Config::default()),
+                "{file}"
+            );
+            assert_eq!(json(&zc, "connect/retry"), expected_retry, "{file}");
+            assert_eq!(json(&zc, "scouting/multicast/enabled"), false, "{file}");
+        }
+    }
+
+    /// Finding 5: the binary says at start where it can be reached.
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn the_binary_says_it_is_loopback_only_at_start() {
+        use std::io::Read;
+        use std::process::{Command, Stdio};
+        let mut child = Command::new(env!("CARGO_BIN_EXE_asyncshield"))
+            .args(["run", "--policy", FIXTURE])
+            .env("RUST_LOG", "info")
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        tokio::time::sleep(Duration::from_secs(2)).await;
+        let exit = signal_and_wait(&mut child, "TERM").await;
+        assert_eq!(exit.code(), Some(0));
+        let mut log = String::new();
+        child
+            .stderr
+            .take()
+            .unwrap()
+            .read_to_string(&mut log)
+            .unwrap();
+        assert!(
+            log.contains("reachable from this host only") && log.contains("127.0.0.1"),
+            "{log}"
+        );
+    }
+
+    /// Finding 6: after a router restart, commands resumed 0.8–4.0 s after it was back (Zenoh's default
+    /// backoff). With the daemon's retry period, packets are adopted again well within a second.
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn control_resumes_within_a_second_of_the_router_returning() {
+        let router_port = free_port();
+        let router = || async move {
+            let mut zc = zenoh::Config::default();
+            zc.insert_json5("mode", "\"router\"").unwrap();
+            zc.insert_json5("scouting/multicast/enabled", "false")
+                .unwrap();
+            zc.insert_json5(
+                "listen/endpoints",
+                &format!("[\"tcp/127.0.0.1:{router_port}\"]"),
+            )
+            .unwrap();
+            zenoh::open(zc).await.unwrap()
+        };
+        let port = free_port();
+        let mut config = daemon_config(port);
+        config.zenoh.connect = vec![format!("tcp/127.0.0.1:{router_port}")];
+        let r = router().await;
+        let daemon = Daemon::start(config);
+        // The robot talks to the daemon directly; the cloud reaches it only through the router.
+        let (session, _cmd_vel, status, _subs) = connected(port).await;
+        let robot = Robot::start(&session);
+        let mut cloud_config = zenoh::Config::default();
+        cloud_config
+            .insert_json5("connect/retry", CONNECT_RETRY_JSON5)
+            .unwrap();
+        let cloud = client_with(cloud_config, router_port).await;
+        wait_state(&status, "waiting_for_intent").await;
+        tokio::time::sleep(Duration::from_millis(500)).await;
+        let stop = Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let sending = {
+            let (cloud, stop, start) = (cloud.clone(), Arc::clone(&stop), robot.start);
+            tokio::spawn(async move {
+                while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+                    let stamp = ROBOT_EPOCH_NS + start.elapsed().as_nanos() as i64 - 200_000_000;
+                    let _ = cloud.put("asyncshield/intent", path(stamp)).await;
+                    tokio::time::sleep(Duration::from_millis(20)).await;
+                }
+            })
+        };
+        wait_state(&status, "tracking").await;
+        r.close().await.unwrap();
+        // Down for 4 s: Zenoh's default backoff (1, 2, 4 s) would retry 3 s after the router is back.
+        tokio::time::sleep(Duration::from_secs(4)).await;
+        let adopted_before = status.last_json().unwrap()["packets_adopted"]
+            .as_u64()
+            .unwrap();
+        let r = router().await;
+        let back = Instant::now();
+        status
+            .wait_for("a packet after the router returned", Duration::from_secs(10), |m| {
+                m.iter().any(|(t, p)| {
+                    *t > back
+                        && serde_json::from_slice::<serde_json::Value>(p).unwrap()["packets_adopted"]
+                            .as_u64()
+                            .unwrap()
+                            > adopted_before
+                })
+            })
+            .await;
+        let resumed = status
+            .all()
+            .iter()
+            .find(|(t, p)| {
+                *t > back
+                    && serde_json::from_slice::<serde_json::Value>(p).unwrap()["packets_adopted"]
+                        .as_u64()
+                        .unwrap()
+                        > adopted_before
+            })
+            .unwrap()
+            .0
+            - back;
+        eprintln!("control resumed {resumed:?} after the router returned (status period 0.1 s)");
+        stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        sending.await.unwrap();
+        assert!(
+            resumed < Duration::from_secs(1),
+            "resumed after {resumed:?}"
+        );
+        drop(robot);
+        daemon.stop().await;
+        for s in [cloud, session, r] {
+            s.close().await.unwrap();
+        }
+    }
+}
+
+// deploy/zenoh-secure-tls.json5: mutual TLS; a peer without a certificate from the robot's CA cannot publish.
+mod tls {
+    use super::*;
+    use rcgen::{
+        BasicConstraints, CertificateParams, CertifiedIssuer, DnType, ExtendedKeyUsagePurpose,
+        IsCa, KeyPair,
+    };
+    use std::path::{Path, PathBuf};
+
+    fn ca(name: &str) -> CertifiedIssuer<'static, KeyPair> {
+        let mut params = CertificateParams::new(Vec::<String>::new()).unwrap();
+        params.is_ca = IsCa::Ca(BasicConstraints::Unconstrained);
+        params.distinguished_name.push(DnType::CommonName, name);
+        CertifiedIssuer::self_signed(params, KeyPair::generate().unwrap()).unwrap()
+    }
+
+    /// A leaf certificate for `cn` (valid for 127.0.0.1) signed by `ca`, written as `<cn>.pem` and
+    /// `<cn>-key.pem` under `dir`.
+    fn leaf(dir: &Path, ca: &CertifiedIssuer<'static, KeyPair>, cn: &str) -> (PathBuf, PathBuf) {
+        let mut params =
+            CertificateParams::new(vec!["127.0.0.1".to_owned(), "localhost".to_owned()]).unwrap();
+        params.distinguished_name.push(DnType::CommonName, cn);
+        params.extended_key_usages = vec![
+            ExtendedKeyUsagePurpose::ServerAuth,
+            ExtendedKeyUsagePurpose::ClientAuth,
+        ];
+        let key = KeyPair::generate().unwrap();
+        let cert = params.signed_by(&key, &**ca).unwrap();
+        let (cert_path, key_path) = (
+            dir.join(format!("{cn}.pem")),
+            dir.join(format!("{cn}-key.pem")),
+        );
+        std::fs::write(&cert_path, cert.pem()).unwrap();
+        std::fs::write(&key_path, key.serialize_pem()).unwrap();
+        (cert_path, key_path)
+    }
+
+    fn tls_peer_config(ca: &Path, identity: Option<&(PathBuf, PathBuf)>) -> zenoh::Config {
+        let mut zc = zenoh::Config::default();
+        let s = |p: &Path| format!("\"{}\"", p.display());
+        zc.insert_json5("transport/link/tls/root_ca_certificate", &s(ca))
+            .unwrap();
+        if let Some((cert, key)) = identity {
+            zc.insert_json5("transport/link/tls/connect_certificate", &s(cert))
+                .unwrap();
+            zc.insert_json5("transport/link/tls/connect_private_key", &s(key))
+                .unwrap();
+            zc.insert_json5("transport/link/tls/enable_mtls", "true")
+                .unwrap();
+        }
+        zc
+    }
+
+    async fn tls_peer(port: u16, zc: zenoh::Config) -> zenoh::Session {
+        let mut zc = zc;
+        zc.insert_json5("mode", "\"peer\"").unwrap();
+        zc.insert_json5("scouting/multicast/enabled", "false")
+            .unwrap();
+        zc.insert_json5("connect/endpoints", &format!("[\"tls/127.0.0.1:{port}\"]"))
+            .unwrap();
+        zc.insert_json5("listen/endpoints", "[]").unwrap();
+        zenoh::open(zc).await.unwrap()
+    }
+
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn only_peers_with_a_certificate_from_the_robots_ca_publish() {
+        let dir = tempfile::tempdir().unwrap();
+        let d = dir.path();
+        let robot_ca = ca("asyncshield test CA");
+        let ca_path = d.join("ca.pem");
+        std::fs::write(&ca_path, robot_ca.pem()).unwrap();
+        let (robot_cert, robot_key) = leaf(d, &robot_ca, "robot");
+        let base_id = leaf(d, &robot_ca, "base");
+        let cloud_id = leaf(d, &robot_ca, "cloud");
+        // Same common name as the cloud's, signed by another CA.
+        let rogue_dir = d.join("rogue");
+        std::fs::create_dir(&rogue_dir).unwrap();
+        let rogue_id = leaf(&rogue_dir, &ca("rogue CA"), "cloud");
+
+        let port = free_port();
+        let text = std::fs::read_to_string(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../../deploy/zenoh-secure-tls.json5"
+        ))
+        .unwrap()
+        .replace("/etc/asyncshield/tls/ca.pem", ca_path.to_str().unwrap())
+        .replace(
+            "/etc/asyncshield/tls/robot.pem",
+            robot_cert.to_str().unwrap(),
+        )
+        .replace(
+            "/etc/asyncshield/tls/robot-key.pem",
+            robot_key.to_str().unwrap(),
+        )
+        .replace("tls/0.0.0.0:7447", &format!("tls/127.0.0.1:{port}"));
+        let zenoh_file = d.join("zenoh-tls.json5");
+        std::fs::write(&zenoh_file, text).unwrap();
+        let mut config = daemon_config(port);
+        config.zenoh.config_file = Some(zenoh_file);
+        config.zenoh.listen.clear();
+        let daemon = Daemon::start(config);
+
+        let base = tls_peer(port, tls_peer_config(&ca_path, Some(&base_id))).await;
+        let (base_cmd, _b) = Inbox::subscribe(&base, "cmd_vel").await;
+        base_cmd
+            .wait_for(
+                "cmd_vel at the base over TLS",
+                Duration::from_secs(10),
+                |m| !m.is_empty(),
+            )
+            .await;
+        let robot = Robot::start(&base);
+        let cloud = tls_peer(port, tls_peer_config(&ca_path, Some(&cloud_id))).await;
+        let (cloud_status, _c) = Inbox::subscribe(&cloud, "asyncshield/status").await;
+        wait_state(&cloud_status, "waiting_for_intent").await;
+        // No client certificate, a certificate from another CA, and plain TCP: no session.
+        let no_cert = tls_peer(port, tls_peer_config(&ca_path, None)).await;
+        let rogue = tls_peer(port, tls_peer_config(&ca_path, Some(&rogue_id))).await;
+        let plain = peer(port).await;
+        let mut leaks = Vec::new();
+        for intruder in [&no_cert, &rogue, &plain] {
+            leaks.push(Inbox::subscribe(intruder, "asyncshield/status").await);
+        }
+        tokio::time::sleep(Duration::from_millis(500)).await;
+        for _ in 0..5 {
+            for intruder in [&no_cert, &rogue, &plain] {
+                intruder
+                    .put("asyncshield/intent", path(robot.stamp() - 200_000_000))
+                    .await
+                    .unwrap();
+            }
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        }
+        tokio::time::sleep(Duration::from_millis(500)).await;
+        let s = cloud_status.last_json().unwrap();
+        assert_eq!(
+            s["packets_adopted"], 0,
+            "an intent without a valid certificate got through: {s}"
+        );
+        for (i, (inbox, _)) in leaks.iter().enumerate() {
+            assert_eq!(inbox.len(), 0, "status leaked to intruder {i}");
+        }
+
+        cloud
+            .put("asyncshield/intent", path(robot.stamp() - 200_000_000))
+            .await
+            .unwrap();
+        wait_state(&cloud_status, "tracking").await;
+        base_cmd
+            .wait_for("motion at the base", Duration::from_secs(5), |m| {
+                m.iter().any(|(_, p)| twist(p).linear.x > 0.1)
+            })
+            .await;
+        drop(robot);
+        drop(leaks);
+        daemon.stop().await;
+        for s in [base, cloud, no_cert, rogue, plain] {
+            s.close().await.unwrap();
+        }
+    }
 }
