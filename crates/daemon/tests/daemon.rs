@@ -281,6 +281,18 @@ fn state(status: &Inbox) -> String {
         .unwrap_or_default()
 }
 
+/// Waits until the daemon wants an intent, lets the pose buffer cover the anchor, sends the first packet
+/// (anchored `age_ns` in the robot's past, as a cloud VLA's echo would be) and waits until it is tracked.
+async fn track_first_packet(session: &zenoh::Session, status: &Inbox, robot: &Robot, age_ns: i64) {
+    wait_state(status, "waiting_for_intent").await;
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    session
+        .put("asyncshield/intent", path(robot.stamp() - age_ns))
+        .await
+        .unwrap();
+    wait_state(status, "tracking").await;
+}
+
 async fn wait_state(status: &Inbox, want: &str) {
     let deadline = Instant::now() + Duration::from_secs(10);
     while state(status) != want {
@@ -323,16 +335,11 @@ mod loopback {
         let daemon = Daemon::start(daemon_config(port));
         let (session, cmd_vel, status, _subs) = connected(port).await;
         let robot = Robot::start(&session);
-        wait_state(&status, "waiting_for_intent").await;
-        // Let the pose buffer cover the anchor before the first packet.
-        tokio::time::sleep(Duration::from_millis(500)).await;
+        track_first_packet(&session, &status, &robot, 300_000_000).await;
         let intent = session
             .declare_publisher("asyncshield/intent")
             .await
             .unwrap();
-        // Anchor 300 ms in the robot's past, as a cloud VLA's echo would be.
-        intent.put(path(robot.stamp() - 300_000_000)).await.unwrap();
-        wait_state(&status, "tracking").await;
         cmd_vel
             .wait_for("moving", Duration::from_secs(5), |m| {
                 m.iter().any(|(_, p)| twist(p).linear.x > 0.1)
@@ -389,14 +396,7 @@ mod loopback {
         let daemon = Daemon::start(config);
         let (session, cmd_vel, status, _subs) = connected(port).await;
         let robot = Robot::start(&session);
-        wait_state(&status, "waiting_for_intent").await;
-        // Let the pose buffer cover the anchor before the first packet.
-        tokio::time::sleep(Duration::from_millis(500)).await;
-        session
-            .put("asyncshield/intent", path(robot.stamp() - 200_000_000))
-            .await
-            .unwrap();
-        wait_state(&status, "tracking").await;
+        track_first_packet(&session, &status, &robot, 200_000_000).await;
         let t0 = Instant::now();
         wait_state(&status, "intent_expired").await;
         tokio::time::sleep(Duration::from_millis(1500)).await;
@@ -427,14 +427,7 @@ mod loopback {
         let daemon = Daemon::start(daemon_config(port));
         let (session, cmd_vel, status, _subs) = connected(port).await;
         let robot = Robot::start(&session);
-        wait_state(&status, "waiting_for_intent").await;
-        // Let the pose buffer cover the anchor before the first packet.
-        tokio::time::sleep(Duration::from_millis(500)).await;
-        session
-            .put("asyncshield/intent", path(robot.stamp() - 200_000_000))
-            .await
-            .unwrap();
-        wait_state(&status, "tracking").await;
+        track_first_packet(&session, &status, &robot, 200_000_000).await;
         let mut nan_odom = msg::Odometry::from_cdr(&odom(robot.stamp(), 0.0), 1 << 20).unwrap();
         nan_odom.pose.pose.position.y = f64::NAN;
         let mut nan_scan = msg::LaserScan::from_cdr(&scan(robot.stamp()), 1 << 20).unwrap();
@@ -1451,14 +1444,11 @@ mod hostile {
         let mut daemon = spawn_daemon(dir.path(), "daemon", &daemon_config(port));
         let (session, cmd_vel, status, _subs) = connected(port).await;
         let robot = Robot::start(&session);
-        wait_state(&status, "waiting_for_intent").await;
-        tokio::time::sleep(Duration::from_millis(500)).await;
+        track_first_packet(&session, &status, &robot, 200_000_000).await;
         let intent = session
             .declare_publisher("asyncshield/intent")
             .await
             .unwrap();
-        intent.put(path(robot.stamp() - 200_000_000)).await.unwrap();
-        wait_state(&status, "tracking").await;
 
         // The stopped peer: a second daemon, a client of the first, whose inputs are the first's status
         // and sub-goal (and a `junk` key), its outputs elsewhere. Subscribed, then SIGSTOPped.
