@@ -17,6 +17,7 @@ pub mod adapter;
 pub mod dwa;
 pub mod rtc;
 
+use std::borrow::Cow;
 use std::fmt;
 use std::path::{Path, PathBuf};
 use std::str::FromStr;
@@ -181,17 +182,18 @@ impl MethodId {
 
     /// The scenario the method runs in: `scenario` itself, except for the blind fresh follower, whose
     /// packets cross a perfect link (no delay, no loss) so that every intent arrives the tick it is made.
-    pub fn scenario_for(self, scenario: &Scenario) -> Scenario {
-        let mut scenario = scenario.clone();
-        if self == MethodId::BlindFresh {
-            scenario.network = Profile::parse(
-                "description = \"perfect link: no delay, no loss\"\n\
-                 delay = { kind = \"constant\", value_s = 0.0 }\n",
-                "blind-fresh",
-            )
-            .expect("a constant zero delay is a valid profile");
+    pub fn scenario_for(self, scenario: &Scenario) -> Cow<'_, Scenario> {
+        if self != MethodId::BlindFresh {
+            return Cow::Borrowed(scenario);
         }
-        scenario
+        let mut scenario = scenario.clone();
+        scenario.network = Profile::parse(
+            "description = \"perfect link: no delay, no loss\"\n\
+             delay = { kind = \"constant\", value_s = 0.0 }\n",
+            "blind-fresh",
+        )
+        .expect("a constant zero delay is a valid profile");
+        Cow::Owned(scenario)
     }
 
     /// The model file the method needs, if any.
