@@ -1,6 +1,6 @@
 //! Hot-path benchmarks of asyncshield-core: one 20 Hz control tick and its parts.
 //!
-//! Run: `cargo bench --bench core`. The policy is the committed 154→256→256→2 fixture
+//! Run: `cargo bench --bench core`. The policy is the committed 160→256→256→2 fixture
 //! (`crates/core/fixtures/bench_mlp.onnx`, random weights); `plain_matvec` multiplies the same weights
 //! (bias included, activations left out) in straightforward Rust as the lower bound for inference.
 //!
@@ -15,7 +15,7 @@ use asyncshield::core::governor::{GovernorConfig, govern};
 use asyncshield::core::intent::{Intent, IntentConfig};
 use asyncshield::core::math::{Point, Pose, pose};
 use asyncshield::core::observation::{
-    LIDAR_BINS, LidarBins, ObservationConfig, lidar_bins, observation,
+    LIDAR_BINS, LidarBins, MotionState, ObservationConfig, lidar_bins, observation,
 };
 use asyncshield::core::policy::{OnnxPolicy, Policy, fixtures};
 use asyncshield::core::pose_buffer::PoseBuffer;
@@ -134,19 +134,27 @@ fn benches<M: Measurement + 'static>(c: &mut Criterion<M>, prefix: &str) {
     c.bench_function(&format!("{prefix}observation_360_beams"), |b| {
         b.iter(|| {
             lidar_bins(black_box(&scan(&ranges)), &config, &mut bins).unwrap();
-            observation(&packet.lookahead(&current, 0.2), &bins)
+            observation(
+                &packet.lookahead(&current, 0.2),
+                &bins,
+                &MotionState::default(),
+            )
         })
     });
 
     let mut policy = OnnxPolicy::from_path(fixtures::BENCH_MLP_PATH).unwrap();
-    let obs = observation(&packet.lookahead(&current, 0.2), &bins);
-    c.bench_function(&format!("{prefix}tract_mlp_154_256_256_2"), |b| {
+    let obs = observation(
+        &packet.lookahead(&current, 0.2),
+        &bins,
+        &MotionState::default(),
+    );
+    c.bench_function(&format!("{prefix}tract_mlp_160_256_256_2"), |b| {
         b.iter(|| policy.subgoal(black_box(&obs)).unwrap())
     });
 
     let layers = dense_layers();
     let (mut h1, mut h2, mut out) = (vec![0.0f32; 256], vec![0.0f32; 256], vec![0.0f32; 2]);
-    c.bench_function(&format!("{prefix}plain_matvec_154_256_256_2"), |b| {
+    c.bench_function(&format!("{prefix}plain_matvec_160_256_256_2"), |b| {
         b.iter(|| {
             dense(black_box(&obs), &layers[0].0, &layers[0].1, &mut h1);
             dense(&h1, &layers[1].0, &layers[1].1, &mut h2);
@@ -164,7 +172,9 @@ fn benches<M: Measurement + 'static>(c: &mut Criterion<M>, prefix: &str) {
             let look = packet.lookahead(black_box(&current), 0.2);
             let laser = scan(black_box(&ranges));
             lidar_bins(&laser, &config, &mut bins).unwrap();
-            let subgoal = policy.subgoal(&observation(&look, &bins)).unwrap();
+            let subgoal = policy
+                .subgoal(&observation(&look, &bins, &MotionState::default()))
+                .unwrap();
             let command = controller.command(subgoal, DT_S);
             laser.hit_points_in_base(&mut hits).unwrap();
             let governed = govern(&governor, &command, &hits);

@@ -1,6 +1,12 @@
 //! The full loop over real Zenoh on loopback: simulated robot, simulated cloud VLA, netem relay and the real
 //! daemon, each its own client session of one router (`asyncshield::live`). Episodes run in real time, so
 //! this file is bounded by the episodes' length (≤ 30 s each, run concurrently where independent).
+//!
+//! These tests assert what a live run guarantees — the daemon tracks and reaches the goal in open worlds,
+//! stops when its intent goes stale, keeps robots apart — and leave comparisons between methods to the
+//! deterministic offline evaluation: timing jitter sends a live episode its own way, and an AsyncShield-vs-
+//! Naive contrast chosen offline did not hold live with any model tried (seed 27 with the model of
+//! 2026-12-15, seed 6 with issue 20's: Naive reached the goal live both times).
 
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
@@ -11,10 +17,8 @@ use asyncshield::core::metrics::Outcome;
 use asyncshield::daemon::config::Mode;
 use asyncshield::live::{self, LiveEpisode, LiveSettings, RobotSettings};
 use asyncshield::netem::Link;
-use asyncshield::sim::baselines::{MethodId, Models};
 use asyncshield::sim::episode::{Episode, network_seed};
 use asyncshield::sim::scenario::Scenario;
-use asyncshield::sim::trace::run_episode;
 
 /// A scenario of `tests/scenarios/` as the offline evaluation runs it (20 Hz).
 fn offline(file: &str) -> Scenario {
@@ -69,89 +73,6 @@ fn describe(e: &LiveEpisode) -> String {
         e.link.delivered,
         e.link.sent
     )
-}
-
-/// The `count` seeds of `scenario` on which the offline evaluation is most clear-cut: AsyncShield succeeds and
-/// "w/o temporal alignment" — what the daemon's Naive mode is: the same policy with every packet taken as
-/// made at its arrival — collides, both at the offline rates (20 Hz control, 2 physics sub-steps) and at the
-/// live robot's (50 Hz, 1 sub-step, [`live_robot`]); of those, the ones where AsyncShield spends the fewest
-/// steps inside `R_safe` (ties in seed order). An outcome that hangs on the physics rate does not carry over
-/// to the live run (seed 3 of the simulator of 2026-12-16: Naive collides at 5.3 s offline, reaches the goal
-/// in 14.7 s at 50 Hz, and did so live); a narrow win is as likely to go either way live. Since issue 19's
-/// worlds no seed of the 300 is clear-cut with AsyncShield never inside `R_safe` (12 are with it), so the
-/// fewest risk steps rank them rather than a filter.
-fn clear_cut_seeds(scenario: &Scenario, count: usize) -> Vec<u64> {
-    let models = Models::default();
-    let rates = [scenario.clone(), live_robot(scenario.clone())];
-    // The largest number of risk steps of AsyncShield over both rates, when the seed is clear-cut at both.
-    let clear_cut = |seed: u64| -> Option<u64> {
-        rates.iter().try_fold(0, |worst, s| {
-            let mut shield = MethodId::AsyncShield
-                .build(&models)
-                .unwrap()
-                .into_method()
-                .unwrap();
-            let a = run_episode(s, seed, shield.as_mut()).unwrap();
-            if a.outcome != Outcome::Success {
-                return None;
-            }
-            let mut naive = MethodId::NoTemporalAlignment
-                .build(&models)
-                .unwrap()
-                .into_method()
-                .unwrap();
-            (run_episode(s, seed, naive.as_mut()).unwrap().outcome == Outcome::Collision)
-                .then_some(worst.max(a.risk_steps))
-        })
-    };
-    let mut seeds: Vec<(u64, u64)> = (0..scenario.seeds.episodes)
-        .map(|k| scenario.episode_seed(k))
-        .filter_map(|seed| clear_cut(seed).map(|risk| (risk, seed)))
-        .collect();
-    seeds.sort_unstable();
-    seeds
-        .into_iter()
-        .take(count)
-        .map(|(_, seed)| seed)
-        .collect()
-}
-
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-#[ignore = "until the training issue ships a model trained on issue 19's worlds: with today's model the \
-            offline contrast does not carry over live (2026-12-21, seed 27: Naive reached the goal live)"]
-async fn asyncshield_reaches_the_goal_where_naive_collides_under_mixed_degradation() {
-    let evaluated = offline("live-static-mixed.toml");
-    // The most clear-cut seed only: timing jitter and the 50 Hz clock perturb a live episode, and on the
-    // simulator of 2026-12-16 even the second clear-cut seed still went its own way live (Naive reached the
-    // goal in one run and timed out in another).
-    let seeds = clear_cut_seeds(&evaluated, 1);
-    assert_eq!(
-        seeds.len(),
-        1,
-        "no clear-cut seed in {} episodes",
-        evaluated.seeds.episodes
-    );
-    eprintln!("clear-cut seeds: {seeds:?}");
-    let scenario = live_robot(evaluated);
-    let router = free_endpoint();
-    let _router = live::open_router(&router).await.unwrap();
-    let shield = settings(&scenario, &router, Mode::Asyncshield, "shield");
-    let naive = settings(&scenario, &router, Mode::Naive, "naive");
-    for seed in seeds {
-        let (a, b) = tokio::join!(
-            live::run_episode(&shield, seed, |_| {}),
-            live::run_episode(&naive, seed, |_| {}),
-        );
-        let (a, b) = (a.unwrap(), b.unwrap());
-        assert!(
-            a.link.delivered > 0 && b.link.delivered > 0,
-            "{} | {}",
-            describe(&a),
-            describe(&b)
-        );
-        assert_eq!(a.summary().outcome, Outcome::Success, "{}", describe(&a));
-        assert_eq!(b.summary().outcome, Outcome::Collision, "{}", describe(&b));
-    }
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

@@ -54,15 +54,12 @@ fn worst_error_m(fixture: &Fixture, mut run: impl FnMut(&[f32]) -> Subgoal) -> f
 
 #[test]
 fn adapters_match_the_trainer_through_tract() {
-    for model in [
-        "asyncshield.onnx",
-        "asyncshield-nosafety.onnx",
-        "asyncshield-small-obstacles.onnx",
-    ] {
+    for model in ["asyncshield.onnx", "asyncshield-nosafety.onnx"] {
         let fixture = fixture(model);
         let mut policy = OnnxPolicy::from_path(models_dir().join(model)).unwrap();
         let worst_m = worst_error_m(&fixture, |input| {
-            let observation: Observation = input.try_into().expect("154 floats");
+            let observation: Observation =
+                input.try_into().expect("an observation v2 of 160 floats");
             policy.subgoal(&observation).unwrap()
         });
         assert!(

@@ -1,4 +1,4 @@
-"""Times one jitted PPO minibatch step (64 × 154 input, 64-64 actor and critics, three Adams), the number
+"""Times one jitted PPO minibatch step (64 × 160 input, 64-64 actor and critics, three Adams), the number
 DESIGN §8 quotes (≈0.4 ms), by timing whole update passes over an OmniSafe-sized epoch.
 
     python -m asyncshield_train.bench [--passes 10]
@@ -22,7 +22,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--passes", type=int, default=10)
     args = ap.parse_args(argv)
     cfg = load_config(None)
-    n, obs_dim = cfg.run.steps_per_epoch, 154
+    n, obs_dim = cfg.run.steps_per_epoch, 160
     params = init_params(jax.random.PRNGKey(0), cfg, obs_dim, 2)
     actor_opt, critic_opt = make_optimizers(cfg)
     opt = OptStates(actor_opt.init(params.actor), critic_opt.init(params.reward_critic),

@@ -20,6 +20,9 @@ class RunConfig:
     num_envs: int = 16
     steps_per_epoch: int = 20_000
     checkpoint_every_epochs: int = 5
+    # Training wall-time budget, s (0: none). The run stops after the epoch that crosses it, and the actor's
+    # learning rate decays over whichever of `total_steps` and this budget runs out first.
+    max_wall_s: float = 0.0
 
 
 @dataclass
@@ -37,6 +40,9 @@ class ModelConfig:
     # re-projection + pure pursuit would execute) instead of a sub-goal from scratch, so training starts
     # from a policy that tracks the intent and learns where to deviate from it.
     residual_on_lookahead: bool = True
+    # Radius of the residual's correction disc, m (the radial tanh squash's R). Twice the sub-goal disc:
+    # every sub-goal is then reachable from any look-ahead point (see networks.subgoal).
+    correction_max_m: float = 2.0
 
 
 @dataclass

@@ -38,7 +38,7 @@ def make_vec_env(scenario: str, num_envs: int, **kwargs: Any) -> VecEnvProtocol:
 
 
 class AsyncShieldNavEnv(gym.Env):
-    """One simulated world; action = sub-goal (dx, dy) in metres, observation = the 154-float contract."""
+    """One simulated world; action = sub-goal (dx, dy) in metres, observation = the 160-float contract (v2)."""
 
     metadata = {"render_modes": []}
 
@@ -48,11 +48,15 @@ class AsyncShieldNavEnv(gym.Env):
         # The simulator clips the sub-goal by norm; the box is the smallest one around that disc.
         lim = np.float32(self._vec.subgoal_max_m)
         self.action_space = gym.spaces.Box(-lim, lim, shape=(self._vec.act_dim,), dtype=np.float32)
-        # Look-ahead points are unbounded metres; LiDAR bins are clipped to [0, r_max].
+        # Look-ahead points are unbounded metres, LiDAR bins are clipped to [0, r_max], then the motion state:
+        # twist and previous sub-goal unbounded, the intent's age in [0, INTENT_AGE_MAX_S = 5] s.
         waypoint_floats = 2 * int(self.contract["asyncshield.waypoints"])
+        bins = int(self.contract["asyncshield.lidar_bins"])
         r_max = np.float32(self.contract["asyncshield.lidar_max_range_m"])
-        low = np.concatenate([np.full(waypoint_floats, -np.inf), np.zeros(self._vec.obs_dim - waypoint_floats)])
-        high = np.concatenate([np.full(waypoint_floats, np.inf), np.full(self._vec.obs_dim - waypoint_floats, r_max)])
+        motion = self._vec.obs_dim - waypoint_floats - bins
+        unbounded = np.full(waypoint_floats, np.inf)
+        low = np.concatenate([-unbounded, np.zeros(bins), np.full(motion - 1, -np.inf), [0.0]])
+        high = np.concatenate([unbounded, np.full(bins, r_max), np.full(motion - 1, np.inf), [5.0]])
         self.observation_space = gym.spaces.Box(low.astype(np.float32), high.astype(np.float32), dtype=np.float32)
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):

@@ -1,4 +1,4 @@
-"""ONNX export of the deterministic adapter: `obs f32[1,154]` in, `subgoal f32[1,2]` metres out.
+"""ONNX export of the deterministic adapter: `obs f32[1,160]` in, `subgoal f32[1,2]` metres out.
 
 The graph holds the whole deployed function — `squash(MLP(clip((obs − mean)/std, ±clip)))` (added to the
 observation's last look-ahead point and clipped to the sub-goal disc for residual policies), with the radial
@@ -88,8 +88,10 @@ def build_model(bundle: dict) -> onnx.ModelProto:
             numpy_helper.from_array(np.array([1], np.int64), "target_axis"),
             numpy_helper.from_array(np.array(1.0, np.float32), "one"),
         ]
+        correction_max_m = bundle.get("correction_max_m") or bundle["subgoal_max_m"]
+        inits.append(numpy_helper.from_array(np.array(correction_max_m, np.float32), "correction_max_m"))
         nodes += [
-            helper.make_node("Mul", ["squashed", "subgoal_max_m"], ["correction"]),
+            helper.make_node("Mul", ["squashed", "correction_max_m"], ["correction"]),
             helper.make_node("Slice", [INPUT_NAME, "target_start", "target_end", "target_axis"], ["target"]),
             helper.make_node("Add", ["target", "correction"], ["summed"]),
             *smooth_norm_nodes("summed", "s_norm"),
@@ -120,7 +122,13 @@ def reference_subgoal(bundle: dict, obs: np.ndarray) -> np.ndarray:
     obs_n = np.clip((obs - np.asarray(bundle["obs_mean"], np.float32)) / np.asarray(bundle["obs_std"], np.float32),
                     -bundle["obs_clip"], bundle["obs_clip"])
     return deterministic_subgoal(
-        bundle["actor"], obs, obs_n, bundle["activation"], bundle["subgoal_max_m"], bundle.get("residual_index")
+        bundle["actor"],
+        obs,
+        obs_n,
+        bundle["activation"],
+        bundle["subgoal_max_m"],
+        bundle.get("residual_index"),
+        bundle.get("correction_max_m") or bundle["subgoal_max_m"],
     )
 
 

@@ -83,21 +83,31 @@ def squash(u, subgoal_max_m: float, xp=np):
 LOOKAHEAD_TARGET_INDEX = 8
 
 
-def subgoal(u, obs, subgoal_max_m: float, residual_index: int | None, xp=np):
-    """The deployed action for pre-squash `u` and raw observations `obs`: `squash(u)`, plus, when
-    `residual_index` is set, the look-ahead point `obs[residual_index : residual_index + 2]`, the sum scaled
-    back onto the `subgoal_max_m` disc when beyond it (as the simulator clips actions). The ONNX graph computes
-    the same expression."""
-    s = squash(u, subgoal_max_m, xp)
+def subgoal(u, obs, subgoal_max_m: float, residual_index: int | None, correction_max_m: float | None = None, xp=np):
+    """The deployed action for pre-squash `u` and raw observations `obs`: `squash(u, subgoal_max_m)`, or, when
+    `residual_index` is set, the look-ahead point `obs[residual_index : residual_index + 2]` plus
+    `squash(u, correction_max_m)`, the sum scaled back onto the `subgoal_max_m` disc when beyond it (as the
+    simulator clips actions). A correction range of twice the disc's radius reaches every point of the disc
+    from any look-ahead point on it, so the bound never swallows a correction the robot needs (a stop, a
+    sideways step). The ONNX graph computes the same expression."""
     if residual_index is None:
-        return s
-    s = obs[..., residual_index : residual_index + 2] + s
+        return squash(u, subgoal_max_m, xp)
+    s = obs[..., residual_index : residual_index + 2] + squash(u, correction_max_m, xp)
     return s * xp.minimum(np.float32(1.0), subgoal_max_m / smooth_norm(s, xp))
 
 
 def deterministic_subgoal(
-    actor: dict, obs: np.ndarray, obs_n: np.ndarray, activation: str, subgoal_max_m: float, residual_index: int | None
+    actor: dict,
+    obs: np.ndarray,
+    obs_n: np.ndarray,
+    activation: str,
+    subgoal_max_m: float,
+    residual_index: int | None,
+    correction_max_m: float | None = None,
 ) -> np.ndarray:
     """What the exported graph computes: the mean action through `subgoal`."""
     mean = np.asarray(mlp(actor["mlp"], jnp.asarray(obs_n, jnp.float32), activation), np.float32)
-    return subgoal(mean, np.asarray(obs, np.float32), np.float32(subgoal_max_m), residual_index).astype(np.float32)
+    correction = None if correction_max_m is None else np.float32(correction_max_m)
+    return subgoal(
+        mean, np.asarray(obs, np.float32), np.float32(subgoal_max_m), residual_index, correction
+    ).astype(np.float32)

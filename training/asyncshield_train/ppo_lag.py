@@ -2,7 +2,9 @@
 jitted update pass (shuffle + scan over minibatches) so one epoch's update is a handful of XLA calls.
 
 Conventions follow OmniSafe: λ is updated from the mean episode cost *before* the policy update; the policy
-advantage is `(A_r − λ·A_c)/(1 + λ)` with `A_r` standardised and `A_c` only mean-centred; each critic
+advantage is `(A_r − λ·A_c)/(1 + λ)` with `A_r` standardised; `A_c` is standardised too (OmniSafe only
+centres it), because a collision's terminal cost is hundreds of steps' worth of cost in one step, so a centred
+`A_c` would outweigh `A_r` at any λ above 0.001 and λ would no longer set the trade-off; each critic
 regresses onto its GAE return; time-outs bootstrap from V(final obs), terminations do not.
 """
 
@@ -102,9 +104,9 @@ def gae(rewards, values_t, next_values, terminated, done, gamma, lam):
 
 
 def policy_advantage(adv_r: np.ndarray, adv_c: np.ndarray, penalty: float) -> np.ndarray:
-    """OmniSafe PPOLag: standardise A_r, mean-centre A_c, then `(A_r − λ·A_c)/(1 + λ)`."""
+    """PPOLag's mix `(A_r − λ·A_c)/(1 + λ)` of the standardised advantages (see the module note on A_c)."""
     adv_r = (adv_r - adv_r.mean()) / (adv_r.std() + 1e-8)
-    adv_c = adv_c - adv_c.mean()
+    adv_c = (adv_c - adv_c.mean()) / (adv_c.std() + 1e-8)
     return (adv_r - penalty * adv_c) / (1.0 + penalty)
 
 

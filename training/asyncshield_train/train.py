@@ -60,6 +60,7 @@ class Trainer:
         self.obs_dim, self.act_dim = self.env.obs_dim, self.env.act_dim
         self.subgoal_max_m = float(self.env.subgoal_max_m)
         self.residual_index = LOOKAHEAD_TARGET_INDEX if cfg.model.residual_on_lookahead else None
+        self.correction_max_m = cfg.model.correction_max_m if cfg.model.residual_on_lookahead else None
         key = jax.random.PRNGKey(cfg.run.seed)
         key, init_key = jax.random.split(key)
         self.key = key
@@ -127,6 +128,7 @@ class Trainer:
             "obs_clip": float(self.norm.clip),
             "subgoal_max_m": self.subgoal_max_m,
             "residual_index": self.residual_index,
+            "correction_max_m": self.correction_max_m,
             "metadata": dict(self.env.metadata),
             "config": self.cfg.to_dict(),
             "env_steps": self.env_steps,
@@ -147,7 +149,9 @@ class Trainer:
             obs_n = self.norm.normalize(self.obs)
             u, logp, v_r, v_c, self.key = act_fn(self.params, obs_n, self.key, activation)
             u, logp, v_r, v_c = jax.device_get((u, logp, v_r, v_c))
-            action = subgoal(u, self.obs, np.float32(self.subgoal_max_m), self.residual_index).astype(np.float32)
+            action = subgoal(
+                u, self.obs, np.float32(self.subgoal_max_m), self.residual_index, self.correction_max_m
+            ).astype(np.float32)
             obs, reward, cost, terminated, truncated, info = self.env.step(action)
             buf_obs[t], buf_u[t] = obs_n, u
             buf["logp"][t], buf["v_r"][t], buf["v_c"][t] = logp, v_r, v_c
@@ -186,6 +190,17 @@ class Trainer:
     def mean_episode(self, k: str) -> float:
         return float(np.mean(self.episodes[k])) if self.episodes[k] else float("nan")
 
+    def budget_used(self) -> float:
+        """Fraction of the run's budget spent: epochs of `total_steps`, or wall time of `max_wall_s` when set,
+        whichever is further along (the learning rate decays to 0 at the end of the budget that binds)."""
+        used = self.epoch / self.cfg.epochs
+        if self.cfg.run.max_wall_s > 0:
+            used = max(used, self.wall_s / self.cfg.run.max_wall_s)
+        return used
+
+    def over_budget(self) -> bool:
+        return self.epoch >= self.cfg.epochs or (self.cfg.run.max_wall_s > 0 and self.wall_s >= self.cfg.run.max_wall_s)
+
     def train_epoch(self) -> dict:
         cfg = self.cfg
         t0 = time.perf_counter()
@@ -197,7 +212,7 @@ class Trainer:
             self.lagrange.update(j_c)
         penalty = self.lagrange.value
         adv = policy_advantage(adv_r, adv_c, penalty)
-        actor_lr = cfg.ppo.actor_lr * max(0.0, 1.0 - self.epoch / cfg.epochs)
+        actor_lr = cfg.ppo.actor_lr * max(0.0, 1.0 - self.budget_used())
         self.opt = set_actor_lr(self.opt, actor_lr)
         batch = Batch(*(jax.numpy.asarray(x) for x in (obs_n, u, logp, adv, ret_r, ret_c)))
         self.key, sub = jax.random.split(self.key)
@@ -226,12 +241,12 @@ class Trainer:
             **stats,
         }
 
-    def run(self, progress: bool = True, max_wall_s: float | None = None) -> None:
-        """Trains to `total_steps`, or until `max_wall_s` of training wall time (a budget; the epoch in
+    def run(self, progress: bool = True) -> None:
+        """Trains to `total_steps`, or until `run.max_wall_s` of training wall time (a budget; the epoch in
         progress finishes, then the run checkpoints and stops)."""
         cfg = self.cfg
         bar = tqdm(total=cfg.epochs, initial=self.epoch, unit="epoch", disable=not progress, dynamic_ncols=True)
-        while self.epoch < cfg.epochs and (max_wall_s is None or self.wall_s < max_wall_s):
+        while not self.over_budget():
             row = self.train_epoch()
             self.log.write(row)
             bar.set_postfix_str(
@@ -258,10 +273,11 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--resume", action="store_true", help="continue from OUT/last.ckpt")
     ap.add_argument("--export", type=Path, default=None, help="write the ONNX model here at the end")
     ap.add_argument("--no-progress", action="store_true")
-    ap.add_argument("--max-wall-s", type=float, default=None, help="stop after this much training wall time")
+    ap.add_argument("--max-wall-s", type=float, default=None, help="same as --set run.max_wall_s=S")
     args = ap.parse_args(argv)
 
-    cfg = load_config(args.config, args.set)
+    overrides = args.set + ([f"run.max_wall_s={args.max_wall_s}"] if args.max_wall_s is not None else [])
+    cfg = load_config(args.config, overrides)
     trainer = Trainer(cfg, args.out)
     ckpt = args.out / "last.ckpt"
     if args.resume:
@@ -269,7 +285,7 @@ def main(argv: list[str] | None = None) -> None:
             raise SystemExit(f"--resume: no checkpoint at {ckpt}")
         trainer.load_state_dict(checkpoint.load(ckpt))
     (args.out / "config.resolved.json").write_text(json.dumps(cfg.to_dict(), indent=2))
-    trainer.run(progress=not args.no_progress, max_wall_s=args.max_wall_s)
+    trainer.run(progress=not args.no_progress)
     title = f"PPO-Lagrangian ({'λ learned' if cfg.lagrange.enabled else 'λ = 0'}), seed {cfg.run.seed}"
     plot_learning_curves(args.out / "progress.csv", args.out / "learning_curves.png", title)
     if args.export is not None:

@@ -1,4 +1,4 @@
-"""A tiny numpy point-robot world with the 154-float observation layout, used ONLY to test the trainer's
+"""A tiny numpy point-robot world with the 160-float observation layout (v2), used ONLY to test the trainer's
 mechanics (that PPO-Lagrangian updates parameters and λ, checkpoints resume, export matches). It is never a
 training target: the shipped models train on the Rust simulator (`asyncshield_env`).
 """
@@ -7,12 +7,12 @@ from __future__ import annotations
 
 import numpy as np
 
-OBS_DIM, ACT_DIM, BINS = 154, 2, 144
+OBS_DIM, ACT_DIM, BINS = 160, 2, 144
 
 
 class StandInVecEnv:
     obs_dim, act_dim, subgoal_max_m = OBS_DIM, ACT_DIM, 1.0
-    metadata = {"asyncshield.obs_version": "1", "asyncshield.lidar_bins": "144",
+    metadata = {"asyncshield.obs_version": "2", "asyncshield.lidar_bins": "144",
                 "asyncshield.lidar_max_range_m": "5.0", "asyncshield.waypoints": "5",
                 "asyncshield.waypoint_spacing_m": "0.2", "asyncshield.subgoal_max_m": "1.0",
                 "asyncshield.trained_radius_m": "0.2"}
@@ -50,7 +50,8 @@ class StandInVecEnv:
         clearance = np.linalg.norm(rel, axis=1) - 0.5
         diff = np.abs((self._angles[None] - bearing[:, None] + np.pi) % (2 * np.pi) - np.pi)
         lidar = np.where(diff < 0.3, np.clip(clearance, 0, 5)[:, None], 5.0)
-        return np.concatenate([wps, lidar], axis=1).astype(np.float32)
+        motion = np.zeros((self.num_envs, 6))  # twist, previous sub-goal, intent age: not modelled here
+        return np.concatenate([wps, lidar, motion], axis=1).astype(np.float32)
 
     # A2C2 mode: features = lidar 144, velocity 3, waypoints 10, base sub-goal 2, time-in-chunk 2 (161), like
     # the simulator's; the "expert" heads for the goal, the "base" is that direction rotated by a stale 0.5 rad.
@@ -63,7 +64,7 @@ class StandInVecEnv:
         c, s = np.cos(0.5), np.sin(0.5)
         base = np.stack([c * expert[:, 0] - s * expert[:, 1], s * expert[:, 0] + c * expert[:, 1]], axis=1)
         k = 2 * np.pi * (self.t % 7) / 7
-        feats = np.concatenate([obs[:, 10:], np.zeros((self.num_envs, 3)), obs[:, :10], base,
+        feats = np.concatenate([obs[:, 10 : 10 + BINS], np.zeros((self.num_envs, 3)), obs[:, :10], base,
                                 np.stack([np.sin(k), np.cos(k)], axis=1)], axis=1)
         return feats.astype(np.float32), base.astype(np.float32), expert.astype(np.float32)
 

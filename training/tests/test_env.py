@@ -35,16 +35,16 @@ def test_presets_include_the_training_scenario():
 
 def test_shapes_dtypes_and_step_convention():
     env = asyncshield_env.VecEnv(SCENARIO, N)
-    assert (env.num_envs, env.obs_dim, env.act_dim) == (N, 154, 2)
+    assert (env.num_envs, env.obs_dim, env.act_dim) == (N, 160, 2)
     obs = env.reset(0)
-    assert obs.shape == (N, 154) and obs.dtype == np.float32
+    assert obs.shape == (N, 160) and obs.dtype == np.float32
     obs, r, c, term, trunc, info = env.step(np.zeros((N, 2), np.float32))
-    assert obs.shape == (N, 154) and obs.dtype == np.float32
+    assert obs.shape == (N, 160) and obs.dtype == np.float32
     assert r.shape == c.shape == (N,) and r.dtype == c.dtype == np.float32
     assert term.dtype == trunc.dtype == np.bool_ and term.shape == (N,)
-    assert info["final_obs"].shape == (N, 154)
+    assert info["final_obs"].shape == (N, 160)
     assert np.isfinite(obs).all() and (c >= 0).all()
-    lidar = obs[:, 10:]
+    lidar = obs[:, 10:154]
     assert (lidar >= 0).all() and (lidar <= float(env.metadata["asyncshield.lidar_max_range_m"]) + 1e-6).all()
     with pytest.raises(ValueError, match="shape"):
         env.step(np.zeros((N + 1, 2), np.float32))

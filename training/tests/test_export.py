@@ -36,7 +36,8 @@ def observations(n: int) -> np.ndarray:
     rng = np.random.default_rng(7)
     wps = rng.uniform(-1.5, 1.5, (n, 10))
     lidar = rng.uniform(0.0, 5.0, (n, 144))
-    obs = np.concatenate([wps, lidar], axis=1).astype(np.float32)
+    motion = np.concatenate([rng.uniform(-1.0, 1.0, (n, 5)), rng.uniform(0.0, 5.0, (n, 1))], axis=1)
+    obs = np.concatenate([wps, lidar, motion], axis=1).astype(np.float32)
     obs[0, 10:] = 50.0  # beyond the normaliser's clip
     return obs
 
@@ -59,12 +60,12 @@ def test_graph_contract_and_metadata(bundle, tmp_path):
     export_onnx(bundle, path)
     model = onnx.load(str(path))
     (inp,), (out,) = model.graph.input, model.graph.output
-    assert inp.name == "obs" and [d.dim_value for d in inp.type.tensor_type.shape.dim] == [1, 154]
+    assert inp.name == "obs" and [d.dim_value for d in inp.type.tensor_type.shape.dim] == [1, 160]
     assert out.name == "subgoal" and [d.dim_value for d in out.type.tensor_type.shape.dim] == [1, 2]
     meta = {p.key: p.value for p in model.metadata_props}
     for key in CORE_KEYS:
         assert key in meta, key
-    assert meta["asyncshield.obs_version"] == "1" and meta["asyncshield.lidar_bins"] == "144"
+    assert meta["asyncshield.obs_version"] == "2" and meta["asyncshield.lidar_bins"] == "144"
     assert float(meta["asyncshield.subgoal_max_m"]) == pytest.approx(bundle["subgoal_max_m"])
 
 

@@ -50,11 +50,11 @@ def test_gae_bootstraps_timeouts_but_not_terminations():
     np.testing.assert_allclose(ret, adv + values)
 
 
-def test_policy_advantage_standardises_reward_and_centres_cost():
+def test_policy_advantage_mixes_the_standardised_advantages():
     rng = np.random.default_rng(0)
-    a_r, a_c = rng.normal(3, 2, 1000), rng.normal(1, 4, 1000)
+    a_r, a_c = rng.normal(3, 2, 1000), rng.normal(1, 400, 1000)
     out = policy_advantage(a_r, a_c, penalty=0.5)
-    expected = ((a_r - a_r.mean()) / a_r.std() - 0.5 * (a_c - a_c.mean())) / 1.5
+    expected = ((a_r - a_r.mean()) / a_r.std() - 0.5 * (a_c - a_c.mean()) / a_c.std()) / 1.5
     np.testing.assert_allclose(out, expected, rtol=1e-6, atol=1e-6)
 
 

@@ -22,17 +22,21 @@ pub struct MetricConstants {
     /// `d_risk` of RER, m. 0.15 m: half of `R_safe`; at 1 m/s that is 0.15 s from contact, which a 20 Hz
     /// loop with real actuators cannot resolve.
     pub d_risk_m: f64,
-    /// `w_flow` of the reward (Eq. 2), per metre of sub-goal along the path tangent.
+    /// `w_flow` of the reward (Eq. 2), per metre of progress along the path tangent `τ̂` (per metre of
+    /// sub-goal with [`FlowSource::Action`]). 1: the unit of the reward is one metre of progress.
     pub w_flow: f64,
-    /// `w_cte` of the reward (Eq. 2), applied to `tanh(d_cte)`.
+    /// `w_cte` of the reward (Eq. 2), per step at `tanh(d_cte) = 1`. 0.025: 0.5 per second at 20 Hz, so
+    /// 0.1 m off the intent for a whole 10 s drive costs ≈ 0.5, a twentieth of the 10 m of progress it made.
     pub w_cte: f64,
-    /// `w_smooth` of the reward (Eq. 2), per metre of sub-goal change.
+    /// `w_smooth` of the reward (Eq. 2), per metre of sub-goal change between steps. 0.01: a jerk that
+    /// swings the 1 m sub-goal to the other side costs what 2 cm of progress earns.
     pub w_smooth: f64,
-    /// Reward added on the step that reaches the goal (ours; Eq. 2 has no terminal term). Eq. 2 pays per
-    /// step whatever the robot's speed, and reaching the goal ends the stream, so without it a policy learns
-    /// to dawdle: measured, PPO-Lagrangian on Eq. 2 alone timed out in ≈ 90 % of training episodes with
-    /// 1–4 % success. 50 exceeds the discounted flow a dawdling robot could still collect
-    /// (≈ 0.25 per step / (1 − γ) = 25 at γ = 0.99), so finishing always pays.
+    /// Reward added on the step that reaches the goal (ours; Eq. 2 has no terminal term). Without it a
+    /// policy paid per step is paid for staying out. 100 is chosen so that *any* success is worth more than
+    /// *any* time-out ([`Self::success_outweighs_timeout`], checked for every preset): a time-out earns
+    /// at most `w_flow·v_max·T` = 30 (1 m/s for 30 s), a success at least `100 −` every penalty a 30 s
+    /// episode can collect (≤ 57). Discounted at γ = 0.99 the flow still to be collected is at most
+    /// `w_flow·v_max·dt/(1 − γ)` = 5, far below the bonus, so carrying on never beats arriving.
     pub goal_bonus: f64,
     /// What `a` of the flow term `a·τ̂` is (see [`FlowSource`]).
     pub flow_source: FlowSource,
@@ -52,10 +56,10 @@ impl Default for MetricConstants {
             cost_alpha_per_m: 10.0,
             d_risk_m: 0.15,
             w_flow: 1.0,
-            w_cte: 0.5,
-            w_smooth: 0.1,
-            goal_bonus: 50.0,
-            flow_source: FlowSource::Action,
+            w_cte: 0.025,
+            w_smooth: 0.01,
+            goal_bonus: 100.0,
+            flow_source: FlowSource::Motion,
             goal_radius_m: 0.3,
             time_limit_s: 30.0,
             collision_clearance_m: 0.0,
@@ -63,15 +67,53 @@ impl Default for MetricConstants {
     }
 }
 
+impl MetricConstants {
+    /// The largest cost one step can have (Eq. 5 at contact): `1 + α·R_safe`.
+    pub fn max_step_cost(&self) -> f64 {
+        1.0 + self.cost_alpha_per_m * self.r_safe_m
+    }
+
+    /// Terminal cost of a collision with `remaining_steps` left before the time limit: the episode is cut
+    /// short, so it is charged as if the robot had stayed in contact until the limit. Crashing is then
+    /// never cheaper than any near-miss it could have survived instead.
+    pub fn collision_cost(&self, remaining_steps: u64) -> f64 {
+        self.max_step_cost() * remaining_steps as f64
+    }
+
+    /// Whether every success is worth more (undiscounted return) than every time-out for a robot of top
+    /// speed `max_speed_mps`, stepped every `control_period_s` for `step_limit` steps with sub-goals of at
+    /// most `subgoal_max_m`: the smallest success return (goal bonus minus the largest backward flow, CTE
+    /// and smoothing penalties over the whole limit) against the largest time-out return (the largest
+    /// forward flow over the whole limit).
+    pub fn success_outweighs_timeout(
+        &self,
+        max_speed_mps: f64,
+        control_period_s: f64,
+        step_limit: u64,
+        subgoal_max_m: f64,
+    ) -> bool {
+        let flow_per_step = self.w_flow
+            * match self.flow_source {
+                FlowSource::Motion => max_speed_mps * control_period_s,
+                FlowSource::Action => subgoal_max_m,
+            };
+        let steps = step_limit as f64;
+        let worst_success = self.goal_bonus
+            - steps * (flow_per_step + self.w_cte + 2.0 * subgoal_max_m * self.w_smooth);
+        worst_success > steps * flow_per_step
+    }
+}
+
 /// The vector `a` of the reward's flow term `w_flow·(a·τ̂)`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum FlowSource {
-    /// The action (the sub-goal, m), as paper Eq. 2 writes it.
-    #[default]
+    /// The action (the sub-goal, m), as paper Eq. 2 writes it. It pays a long sub-goal whether or not the
+    /// robot moves: with it, a time-out earned more than a success (≈ 0.6 per step for 600 steps).
     Action,
-    /// The robot's executed velocity over the step, m/s (ego frame after the step): progress actually made
-    /// along the intent, which a sub-goal the controller does not follow cannot fake.
+    /// The robot's displacement over the step, m (ego frame after the step): progress actually made along
+    /// the intent, which a sub-goal the controller does not follow cannot fake.
+    #[default]
     Motion,
 }
 
@@ -378,7 +420,7 @@ mod tests {
         let off = straight_lookahead(0.4);
         assert_relative_eq!(
             reward(&c, forward, forward, forward, &off),
-            0.5 - 0.5 * 0.4f64.tanh(),
+            0.5 - 0.025 * 0.4f64.tanh(),
             epsilon = 1e-12
         );
         let back = Subgoal {
@@ -387,7 +429,7 @@ mod tests {
         };
         assert_relative_eq!(
             reward(&c, back, back, forward, &on),
-            -0.1 * (0.25f64 + 0.09).sqrt(),
+            -0.01 * (0.25f64 + 0.09).sqrt(),
             epsilon = 1e-12
         );
         let end = Lookahead {
@@ -396,9 +438,38 @@ mod tests {
         };
         assert_relative_eq!(
             reward(&c, forward, forward, forward, &end),
-            -0.5 * 1.0f64.tanh(),
+            -0.025 * 1.0f64.tanh(),
             epsilon = 1e-12
         );
+    }
+
+    #[test]
+    fn success_outweighs_timeout_with_the_defaults_and_not_with_the_paper_literal_flow() {
+        let c = MetricConstants::default();
+        // 1 m/s, 20 Hz, 30 s, 1 m sub-goals: the presets' fastest chassis.
+        assert!(c.success_outweighs_timeout(1.0, 0.05, 600, 1.0));
+        // A bonus below the largest time-out return fails.
+        let small = MetricConstants {
+            goal_bonus: 30.0,
+            ..c
+        };
+        assert!(!small.success_outweighs_timeout(1.0, 0.05, 600, 1.0));
+        // Paying the sub-goal (paper Eq. 2 literally) lets a time-out out-earn any bonus of this size.
+        let literal = MetricConstants {
+            flow_source: FlowSource::Action,
+            ..c
+        };
+        assert!(!literal.success_outweighs_timeout(1.0, 0.05, 600, 1.0));
+    }
+
+    #[test]
+    fn a_collision_costs_at_least_any_survivable_remainder() {
+        let c = MetricConstants::default();
+        assert_relative_eq!(c.max_step_cost(), 4.0, epsilon = 1e-12);
+        assert_relative_eq!(c.collision_cost(100), 400.0, epsilon = 1e-12);
+        // Any survived remainder of 100 steps costs at most 100 contact steps.
+        assert!((0..100).map(|_| cost(&c, 0.0)).sum::<f64>() <= c.collision_cost(100) + 1e-9);
+        assert_eq!(c.collision_cost(0), 0.0);
     }
 
     #[test]

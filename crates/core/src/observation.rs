@@ -1,22 +1,34 @@
-//! Observation v1: the 154-float policy input (DESIGN §4.3).
+//! Observation v2: the 160-float policy input (DESIGN §4.3, extended).
 //!
-//! `[x1, y1, …, x5, y5]` (look-ahead points, metres, current ego frame) followed by 144 LiDAR bins. The bins
-//! are built from any LaserScan geometry in the **base** frame so one policy serves any laser placement, and
-//! Collision Radius Inflation (paper §V-D) lets a policy trained for a small robot serve a bigger one.
+//! `[x1, y1, …, x5, y5]` (look-ahead points, metres, current ego frame), 144 LiDAR bins, then the robot's own
+//! motion state `[vx, vy, ω, prev_dx, prev_dy, intent_age]` ([`MotionState`]). The bins are built from any
+//! LaserScan geometry in the **base** frame so one policy serves any laser placement, and Collision Radius
+//! Inflation (paper §V-D) lets a policy trained for a small robot serve a bigger one.
+//!
+//! v1 (154 floats, no motion state) could not tell a robot closing on an obstacle at 1 m/s from one creeping
+//! at 0.2 m/s, nor a fresh intent from one a blackout left seconds old: the same picture asks for different
+//! actions in each, and the rate-limited controller turns the same sub-goal into different motion.
 
+use crate::controller::Twist;
 use crate::intent::{LOOKAHEAD_POINTS, Lookahead};
 use crate::math::Vector;
+use crate::policy::Subgoal;
 use crate::scan::{LaserScan, Reading, ScanError};
 use std::f64::consts::{PI, TAU};
 
 /// Version of this layout, stored in the model as `asyncshield.obs_version`.
-pub const OBS_VERSION: u32 = 1;
+pub const OBS_VERSION: u32 = 2;
 /// Number of LiDAR bins.
 pub const LIDAR_BINS: usize = 144;
 /// Floats taken by the look-ahead points.
 pub const WAYPOINT_FLOATS: usize = 2 * LOOKAHEAD_POINTS;
+/// Floats taken by the motion state.
+pub const MOTION_FLOATS: usize = 6;
 /// Total observation length.
-pub const OBS_LEN: usize = WAYPOINT_FLOATS + LIDAR_BINS;
+pub const OBS_LEN: usize = WAYPOINT_FLOATS + LIDAR_BINS + MOTION_FLOATS;
+/// Intent ages are clipped to this, s: beyond it every intent is simply "old" (the daemon's default intent
+/// timeout is shorter).
+pub const INTENT_AGE_MAX_S: f64 = 5.0;
 /// Angular width of one bin, radians.
 pub const BIN_WIDTH_RAD: f64 = TAU / LIDAR_BINS as f64;
 
@@ -224,8 +236,22 @@ impl LidarBinner {
     }
 }
 
-/// Assembles the 154-float observation from the look-ahead points and the bins.
-pub fn observation(lookahead: &Lookahead, bins: &LidarBins) -> Observation {
+/// The robot's own motion in the observation: what it is doing, what it was last told, how old its plan is.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct MotionState {
+    /// Measured body velocity (odometry twist, base frame).
+    pub twist: Twist,
+    /// The sub-goal the policy returned on the previous tick (zero before the first and after a stop).
+    pub previous_subgoal: Subgoal,
+    /// Age of the intent in force, `now − t_a` on the robot clock, s (0 without one); clipped to
+    /// `[0, INTENT_AGE_MAX_S]` when assembled.
+    pub intent_age_s: f64,
+}
+
+/// Assembles the observation from the look-ahead points, the bins and the motion state. Non-finite motion
+/// values become 0 (the policy refuses non-finite observations; a glitching odometry twist must not stop the
+/// robot's adapter).
+pub fn observation(lookahead: &Lookahead, bins: &LidarBins, motion: &MotionState) -> Observation {
     let mut obs = [0.0f32; OBS_LEN];
     for (pair, point) in obs[..WAYPOINT_FLOATS]
         .chunks_exact_mut(2)
@@ -234,7 +260,21 @@ pub fn observation(lookahead: &Lookahead, bins: &LidarBins) -> Observation {
         pair[0] = point.x as f32;
         pair[1] = point.y as f32;
     }
-    obs[WAYPOINT_FLOATS..].copy_from_slice(bins);
+    obs[WAYPOINT_FLOATS..WAYPOINT_FLOATS + LIDAR_BINS].copy_from_slice(bins);
+    let finite = |v: f64| if v.is_finite() { v as f32 } else { 0.0 };
+    let age_s = if motion.intent_age_s.is_finite() {
+        motion.intent_age_s.clamp(0.0, INTENT_AGE_MAX_S)
+    } else {
+        INTENT_AGE_MAX_S
+    };
+    obs[WAYPOINT_FLOATS + LIDAR_BINS..].copy_from_slice(&[
+        finite(motion.twist.vx_mps),
+        finite(motion.twist.vy_mps),
+        finite(motion.twist.omega_radps),
+        finite(motion.previous_subgoal.dx_m),
+        finite(motion.previous_subgoal.dy_m),
+        age_s as f32,
+    ]);
     obs
 }
 
@@ -571,18 +611,42 @@ mod tests {
     }
 
     #[test]
-    fn observation_layout_is_points_then_bins() {
+    fn observation_layout_is_points_then_bins_then_motion() {
         let points = std::array::from_fn(|i| Point::new(i as f64, -(i as f64)));
         let look = Lookahead {
             on_path: Point::origin(),
             points,
         };
         let bins = std::array::from_fn(|k| k as f32);
-        let obs = observation(&look, &bins);
+        let motion = MotionState {
+            twist: Twist {
+                vx_mps: 0.5,
+                vy_mps: -0.25,
+                omega_radps: f64::NAN,
+            },
+            previous_subgoal: Subgoal {
+                dx_m: 0.75,
+                dy_m: -0.5,
+            },
+            intent_age_s: 1.5,
+        };
+        let obs = observation(&look, &bins, &motion);
+        assert_eq!(OBS_LEN, 160);
         assert_eq!(&obs[..4], &[0.0, -0.0, 1.0, -1.0]);
         assert_eq!(obs[8], 4.0);
         assert_eq!(obs[9], -4.0);
         assert_eq!(obs[10], 0.0);
         assert_eq!(obs[153], 143.0);
+        assert_eq!(&obs[154..], &[0.5, -0.25, 0.0, 0.75, -0.5, 1.5]);
+        let stale = MotionState {
+            intent_age_s: 60.0,
+            ..motion
+        };
+        assert_eq!(observation(&look, &bins, &stale)[159], 5.0);
+        let unknown = MotionState {
+            intent_age_s: f64::NAN,
+            ..motion
+        };
+        assert_eq!(observation(&look, &bins, &unknown)[159], 5.0);
     }
 }

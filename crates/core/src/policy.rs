@@ -33,9 +33,9 @@ const METADATA_TOLERANCE_M: f64 = 1e-6;
 /// Committed fixture models (random weights, made by `crates/core/fixtures/make_fixture.py`) for tests and
 /// benchmarks of this and dependent crates. They are not trained policies.
 pub mod fixtures {
-    /// A valid 154→4→2 model with the full `asyncshield.*` metadata.
+    /// A valid 160→4→2 model with the full `asyncshield.*` metadata.
     pub const TINY_MLP_PATH: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/fixtures/tiny_mlp.onnx");
-    /// A valid 154→256→256→2 model, the size the benchmarks use.
+    /// A valid 160→256→256→2 model, the size the benchmarks use.
     pub const BENCH_MLP_PATH: &str =
         concat!(env!("CARGO_MANIFEST_DIR"), "/fixtures/bench_mlp.onnx");
 }
@@ -124,6 +124,17 @@ pub enum LoadError {
         /// What is wrong with it.
         reason: &'static str,
     },
+    /// The model was trained on another observation layout.
+    #[error(
+        "model was trained on observation v{model}, this build feeds v{expected} ({OBS_LEN} floats: look-ahead, \
+         LiDAR bins, motion state); retrain it, or export it again, for v{expected}"
+    )]
+    ObservationVersion {
+        /// The model's `asyncshield.obs_version`.
+        model: u32,
+        /// [`OBS_VERSION`].
+        expected: u32,
+    },
     /// A metadata value disagrees with what this build or configuration expects.
     #[error("model metadata `{key}` = {model} but this runtime expects {expected}")]
     MetadataMismatch {
@@ -134,7 +145,7 @@ pub enum LoadError {
         /// The expected value.
         expected: String,
     },
-    /// The graph's inputs or outputs do not match the contract `f32[1, 154] → f32[1, 2]`.
+    /// The graph's inputs or outputs do not match the contract `f32[1, 160] → f32[1, 2]`.
     #[error("model {what} is {found}, expected {expected}")]
     Shape {
         /// "input" or "output", with its index when relevant.
@@ -221,12 +232,13 @@ impl ModelMetadata {
             subgoal_max_m: metres(META_SUBGOAL_MAX_M, false)?,
             trained_radius_m: metres(META_TRAINED_RADIUS_M, true)?,
         };
+        if metadata.obs_version != OBS_VERSION {
+            return Err(LoadError::ObservationVersion {
+                model: metadata.obs_version,
+                expected: OBS_VERSION,
+            });
+        }
         let layout = [
-            (
-                META_OBS_VERSION,
-                metadata.obs_version as usize,
-                OBS_VERSION as usize,
-            ),
             (META_LIDAR_BINS, metadata.lidar_bins, LIDAR_BINS),
             (META_WAYPOINTS, metadata.waypoints, LOOKAHEAD_POINTS),
         ];
@@ -320,7 +332,7 @@ impl OnnxPolicy {
     }
 
     fn prepare(mut model: InferenceModel, metadata: ModelMetadata) -> Result<Self, LoadError> {
-        const INPUT_CONTRACT: &str = "one f32 input of shape [1, 154] (or [N, 154])";
+        const INPUT_CONTRACT: &str = "one f32 input of shape [1, 160] (or [N, 160])";
         const OUTPUT_CONTRACT: &str = "one f32 output of shape [1, 2]";
         let prepare_err = |e: TractError| LoadError::Prepare(format!("{e:#}"));
         if model.inputs.len() != 1 {
@@ -527,8 +539,23 @@ mod tests {
             err.to_string(),
             "model metadata `asyncshield.lidar_bins` = 72 but this runtime expects 144"
         );
+        let v1 = load("tiny_mlp_obs_v1.onnx");
+        assert!(
+            matches!(
+                v1,
+                LoadError::ObservationVersion {
+                    model: 1,
+                    expected: 2
+                }
+            ),
+            "{v1}"
+        );
+        assert!(
+            v1.to_string()
+                .starts_with("model was trained on observation v1, this build feeds v2")
+        );
         assert!(matches!(
-            load("tiny_mlp_input_153.onnx"),
+            load("tiny_mlp_input_159.onnx"),
             LoadError::Shape { what: "input", .. }
         ));
         assert!(matches!(
@@ -556,7 +583,7 @@ mod tests {
     #[test]
     fn metadata_values_are_validated_and_compared_with_the_runtime() {
         let good = [
-            (META_OBS_VERSION, "1"),
+            (META_OBS_VERSION, "2"),
             (META_LIDAR_BINS, "144"),
             (META_LIDAR_MAX_RANGE_M, "5.0"),
             (META_WAYPOINTS, "5"),
@@ -593,10 +620,10 @@ mod tests {
             Err(LoadError::InvalidMetadata { .. })
         ));
         assert!(matches!(
-            with(META_OBS_VERSION, "2"),
-            Err(LoadError::MetadataMismatch {
-                key: META_OBS_VERSION,
-                ..
+            with(META_OBS_VERSION, "1"),
+            Err(LoadError::ObservationVersion {
+                model: 1,
+                expected: 2
             })
         ));
 

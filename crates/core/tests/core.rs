@@ -7,6 +7,7 @@ mod latency_is_geometry {
     use asyncshield_core::intent::{Intent, IntentConfig, IntentTracker, Lookahead};
     use asyncshield_core::math::{Point, Pose, pose};
     use asyncshield_core::metrics::distance_to_polyline_m;
+    use asyncshield_core::observation::{MotionState, OBS_LEN, observation};
     use asyncshield_core::policy::{Policy, PolicyError, Subgoal};
     use asyncshield_core::pose_buffer::PoseBuffer;
     use asyncshield_core::stamp::{Stamp, StampDelta};
@@ -16,7 +17,7 @@ mod latency_is_geometry {
     struct AimAhead;
 
     impl Policy for AimAhead {
-        fn subgoal(&mut self, obs: &[f32; 154]) -> Result<Subgoal, PolicyError> {
+        fn subgoal(&mut self, obs: &[f32; OBS_LEN]) -> Result<Subgoal, PolicyError> {
             Ok(Subgoal {
                 dx_m: f64::from(obs[4]),
                 dy_m: f64::from(obs[5]),
@@ -91,7 +92,7 @@ mod latency_is_geometry {
                 naive.as_mut().map(|i| i.lookahead(&robot, 0.2))
             };
             let Some(look) = look else { continue };
-            let obs = asyncshield_core::observation::observation(&look, &[5.0; 144]);
+            let obs = observation(&look, &[5.0; 144], &MotionState::default());
             let command = controller.command(policy.subgoal(&obs).unwrap(), dt);
             let twist = command.twist();
             robot *= pose(twist.vx_mps * dt, twist.vy_mps * dt, twist.omega_radps * dt);

@@ -13,11 +13,13 @@ use crate::config::{Config, Mode};
 use crate::msg::{self, Message};
 use crate::status::{InputAges, LoopTiming, Rejections, STATUS_SCHEMA_VERSION, State, Status};
 use crate::timeline::{Timeline, TimelineConfig, Verdict};
-use asyncshield_core::controller::{Command, Controller};
+use asyncshield_core::controller::{Command, Controller, Twist};
 use asyncshield_core::governor::govern;
 use asyncshield_core::intent::{IntentConfig, IntentTracker, PacketRejected};
 use asyncshield_core::math::{Point, Pose, pose, yaw_from_quaternion};
-use asyncshield_core::observation::{LidarBinner, LidarBins, ObservationConfig, observation};
+use asyncshield_core::observation::{
+    LidarBinner, LidarBins, MotionState, ObservationConfig, observation,
+};
 use asyncshield_core::policy::{ModelMetadata, OnnxPolicy, Policy, Subgoal};
 use asyncshield_core::pose_buffer::{InsertError, LookupError, PoseBuffer, PoseBufferConfig};
 use asyncshield_core::scan::{LaserScan, ScanError};
@@ -84,6 +86,8 @@ pub enum PipelineError {
 struct OdomSample {
     arrival: MonoNs,
     stamp: Stamp,
+    /// The body velocity the message reports (child frame), for the observation's motion state.
+    twist: Twist,
 }
 
 #[derive(Debug, Clone)]
@@ -139,6 +143,8 @@ pub struct Pipeline {
     intent_arrival: Option<MonoNs>,
     packets_adopted: u64,
     controller: Controller,
+    /// The policy's sub-goal of the previous tick (zero after any tick that did not follow one).
+    previous_subgoal: Subgoal,
     state: State,
     last_tick: Option<MonoNs>,
     rejected: Rejections,
@@ -216,6 +222,7 @@ impl Pipeline {
             intent_arrival: None,
             packets_adopted: 0,
             controller: Controller::new(config.chassis, config.gains),
+            previous_subgoal: Subgoal::default(),
             state: State::Starting,
             last_tick: None,
             rejected: Rejections::new(),
@@ -305,7 +312,17 @@ impl Pipeline {
                 }
             }
         }
-        self.odom = Some(OdomSample { arrival, stamp });
+        let t = &odom.twist.twist;
+        let twist = Twist {
+            vx_mps: t.linear.x,
+            vy_mps: t.linear.y,
+            omega_radps: t.angular.z,
+        };
+        self.odom = Some(OdomSample {
+            arrival,
+            stamp,
+            twist,
+        });
         Ok(())
     }
 
@@ -408,6 +425,10 @@ impl Pipeline {
         let dt_s = self.last_tick.map_or(period_s, |t| (now - t) as f64 * 1e-9);
         self.last_tick = Some(now);
         let (state, decision) = self.decide(now);
+        self.previous_subgoal = match decision {
+            Decision::Follow(goal) => goal,
+            Decision::Halt | Decision::Stop => Subgoal::default(),
+        };
         let mut subgoal = None;
         let command = match decision {
             Decision::Halt => {
@@ -473,7 +494,18 @@ impl Pipeline {
         let Some(lookahead) = self.tracker.lookahead(&current) else {
             return (State::WaitingForIntent, Decision::Stop);
         };
-        let obs = observation(&lookahead, &scan.bins);
+        let intent_age_s = match (self.robot_now(now), self.tracker.intent()) {
+            (Some(robot_now), Some(intent)) => {
+                (robot_now.nanos() - intent.anchor_stamp().nanos()) as f64 * 1e-9
+            }
+            _ => 0.0,
+        };
+        let motion = MotionState {
+            twist: odom.twist,
+            previous_subgoal: self.previous_subgoal,
+            intent_age_s,
+        };
+        let obs = observation(&lookahead, &scan.bins, &motion);
         match self.policy.subgoal(&obs) {
             Ok(goal) => (State::Tracking, Decision::Follow(goal)),
             Err(e) => {
@@ -700,6 +732,59 @@ mod tests {
         c.policy.file = Some("/nonexistent/model.onnx".into());
         let err = Pipeline::from_config(&c).err().unwrap();
         assert!(err.to_string().contains("/nonexistent/model.onnx"), "{err}");
+    }
+
+    /// Records the motion state of every observation it is given and drives 0.5 m straight ahead.
+    struct MotionProbe(std::sync::Arc<std::sync::Mutex<Vec<[f32; 6]>>>);
+
+    impl Policy for MotionProbe {
+        fn subgoal(
+            &mut self,
+            obs: &asyncshield_core::observation::Observation,
+        ) -> Result<Subgoal, asyncshield_core::policy::PolicyError> {
+            let mut motion = [0.0; 6];
+            motion.copy_from_slice(&obs[154..]);
+            self.0.lock().unwrap().push(motion);
+            Ok(Subgoal {
+                dx_m: 0.5,
+                dy_m: 0.0,
+            })
+        }
+    }
+
+    #[test]
+    fn the_observation_carries_the_odometry_twist_the_previous_subgoal_and_the_intent_age() {
+        let config = config();
+        let metadata = *OnnxPolicy::from_path(FIXTURE).unwrap().metadata();
+        let seen = std::sync::Arc::default();
+        let mut p = Pipeline::new(
+            &config,
+            Box::new(MotionProbe(std::sync::Arc::clone(&seen))),
+            &metadata,
+        )
+        .unwrap();
+        let moving = |t: i64| {
+            let mut o = Odometry::planar(header(t, "odom"), "base_link", 1.0, 0.0, 0.0);
+            o.twist.twist.linear.x = 0.4;
+            o.twist.twist.linear.y = -0.1;
+            o.twist.twist.angular.z = 0.25;
+            o.to_cdr()
+        };
+        for i in 0..=50 {
+            let t = i * 20 * MS;
+            p.on_input(InputKind::Odometry, t, &moving(t));
+        }
+        p.on_input(InputKind::Scan, 1000 * MS, &scan(1000 * MS, 4.0));
+        p.on_input(InputKind::Intent, 1000 * MS, &straight_path(700 * MS));
+        assert_eq!(p.tick(1000 * MS).state, State::Tracking);
+        assert_eq!(p.tick(1050 * MS).state, State::Tracking);
+        let seen = seen.lock().unwrap();
+        // First tick: no previous sub-goal; the intent was planned 0.3 s before the newest odometry.
+        assert_eq!(seen[0][..5], [0.4, -0.1, 0.25, 0.0, 0.0]);
+        assert!((seen[0][5] - 0.3).abs() < 1e-6, "{:?}", seen[0]);
+        // Second tick, 50 ms later on the robot clock: the first tick's sub-goal, and the intent 50 ms older.
+        assert_eq!(seen[1][..5], [0.4, -0.1, 0.25, 0.5, 0.0]);
+        assert!((seen[1][5] - 0.35).abs() < 1e-6, "{:?}", seen[1]);
     }
 
     #[test]

@@ -48,7 +48,7 @@ pub enum BatchError {
     Invalid(String),
 }
 
-/// Everything one step returns, for all worlds in order (`N` values each, `N·154` for observations).
+/// Everything one step returns, for all worlds in order (`N` values each, `N·160` for observations).
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct StepBuffers {
     /// What the simulator's `VecEnv::step` writes: observations, reward, cost, terminated, truncated, final

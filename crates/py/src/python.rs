@@ -21,7 +21,7 @@ impl From<BatchError> for PyErr {
 }
 
 /// `VecEnv(scenario, num_envs, threads=1, a2c2=False)`: `num_envs` worlds of a scenario (preset name or
-/// TOML path). `reset(seed) -> obs[N,154]`; `step(actions[N,2]) -> (obs, reward, cost, terminated,
+/// TOML path). `reset(seed) -> obs[N,160]`; `step(actions[N,2]) -> (obs, reward, cost, terminated,
 /// truncated, info)` with same-step auto-reset (`info["final_obs"]` holds the last observation of every
 /// episode that just ended; `info["episode_done"]` marks them, with their outcome in `info["success"]`,
 /// `info["collision"]`, `info["episode_return"]`, `info["episode_cost"]`, `info["episode_length"]`).
@@ -69,7 +69,7 @@ impl PyVecEnv {
         self.batch.num_envs()
     }
 
-    /// Observation length (154).
+    /// Observation length (160, observation v2).
     #[getter]
     fn obs_dim(&self) -> usize {
         crate::batch::OBS_DIM
@@ -93,7 +93,7 @@ impl PyVecEnv {
         self.batch.metadata()
     }
 
-    /// Resets every world; returns the first observations `[N, 154]`.
+    /// Resets every world; returns the first observations `[N, 160]`.
     fn reset<'py>(&mut self, py: Python<'py>, seed: u64) -> PyResult<Bound<'py, PyArray2<f32>>> {
         let obs = py.detach(|| self.batch.reset(seed));
         to_2d(py, obs, crate::batch::OBS_DIM)

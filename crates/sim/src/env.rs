@@ -2,10 +2,12 @@
 //!
 //! The agent takes the place of a method. Its observation is what the AsyncShield daemon computes on the
 //! robot, from the same core code: the latest packet re-projected with the odometry pose buffer (paper Eq. 1)
-//! and resampled to 5 points at 0.2 m, followed by the 144 LiDAR bins (observation v1). Its action is the
+//! and resampled to 5 points at 0.2 m, the 144 LiDAR bins, and the motion state (odometry twist, previous
+//! action, intent age: observation v2). Its action is the
 //! universal sub-goal `(dx, dy)` in metres, executed by the shared chassis controller. Reward is core's paper
-//! Eq. 2 (plus `goal_bonus` on the step that reaches the goal) and cost core's Eq. 5, both evaluated on the
-//! state the action led to; before the first packet the look-ahead points are all zero (the robot's origin:
+//! Eq. 2 with the flow taken from the robot's motion (plus `goal_bonus` on the step that reaches the goal) and
+//! cost core's Eq. 5 (plus, on a collision, the contact cost of every step the crash cut off), both evaluated
+//! on the state the action led to; before the first packet the look-ahead points are all zero (the robot's origin:
 //! "no intent").
 //!
 //! [`VecEnv`] steps N independent worlds into caller-provided slices with Gymnasium's same-step autoreset, for
@@ -16,7 +18,7 @@ use asyncshield_core::intent::{Intent, IntentConfig, Lookahead};
 use asyncshield_core::math::{Point, Pose};
 use asyncshield_core::metrics::{FlowSource, Outcome, cost, reward};
 use asyncshield_core::observation::{
-    LidarBinner, LidarBins, OBS_LEN, Observation, ObservationConfig, observation,
+    LidarBinner, LidarBins, MotionState, OBS_LEN, Observation, ObservationConfig, observation,
 };
 use asyncshield_core::policy::Subgoal;
 use serde::Serialize;
@@ -210,18 +212,18 @@ impl Env {
         let action = sanitise(action);
         let before = self.episode.odometry().pose;
         let report = self.episode.advance(Some(action));
+        let previous_action = std::mem::replace(&mut self.previous_action, action);
         let obs = self.observe();
         let constants = self.episode.scenario().metrics;
         let flow = match constants.flow_source {
             FlowSource::Action => action,
             FlowSource::Motion => {
-                // Displacement over the tick in the ego frame after it, per second.
+                // Displacement over the tick in the ego frame after it.
                 let after = self.episode.odometry().pose;
                 let moved = after.inverse_transform_point(&Point::from(before.translation.vector));
-                let dt_s = self.episode.scenario().control_period_s();
                 Subgoal {
-                    dx_m: -moved.x / dt_s,
-                    dy_m: -moved.y / dt_s,
+                    dx_m: -moved.x,
+                    dy_m: -moved.y,
                 }
             }
         };
@@ -230,17 +232,18 @@ impl Env {
         } else {
             0.0
         };
-        let reward = reward(
-            &constants,
-            flow,
-            action,
-            self.previous_action,
-            &self.lookahead,
-        ) + bonus;
+        let reward = reward(&constants, flow, action, previous_action, &self.lookahead) + bonus;
         let clearance_m = f64::from(self.bins.iter().copied().fold(f32::INFINITY, f32::min))
             - self.trained_radius_m;
-        let cost = cost(&constants, clearance_m);
-        self.previous_action = action;
+        let mut cost = cost(&constants, clearance_m);
+        if report.outcome == Some(Outcome::Collision) {
+            let remaining = self
+                .episode
+                .scenario()
+                .max_steps()
+                .saturating_sub(self.episode.steps());
+            cost += constants.collision_cost(remaining);
+        }
         self.episode_return += reward;
         self.episode_cost += cost;
         let outcome = report.outcome.map(|o| EpisodeOutcome {
@@ -338,7 +341,12 @@ impl Env {
         {
             self.bins = [0.0; 144];
         }
-        observation(&self.lookahead, &self.bins)
+        let motion = MotionState {
+            twist: self.episode.odometry().twist,
+            previous_subgoal: self.previous_action,
+            intent_age_s: self.follower.intent_age_s(self.episode.now()),
+        };
+        observation(&self.lookahead, &self.bins, &motion)
     }
 }
 
@@ -373,7 +381,7 @@ pub fn vec_episode_seed(seed: u64, world: usize, episode: u64) -> u64 {
     mix(mix(mix(seed) ^ world as u64) ^ episode)
 }
 
-/// What [`VecEnv::step`] writes for its `n` worlds, in world order: `n·154` floats for the observations, `n`
+/// What [`VecEnv::step`] writes for its `n` worlds, in world order: `n·OBSERVATION_LEN` floats for the observations, `n`
 /// values for everything else. Allocate once with [`Self::zeroed`] and reuse it step after step.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct VecStepBuffers {
@@ -497,15 +505,15 @@ impl VecEnv {
     }
 
     /// Resets every world: world `i`'s episodes use seeds [`vec_episode_seed`]`(seed, i, k)`, `k = 0, 1, …`
-    /// (a seed whose world cannot be generated is skipped). Writes `n·154` floats into `obs`.
+    /// (a seed whose world cannot be generated is skipped). Writes `n·OBSERVATION_LEN` floats into `obs`.
     ///
     /// # Panics
-    /// When `obs.len() != n·154`.
+    /// When `obs.len() != n·OBSERVATION_LEN`.
     pub fn reset(&mut self, seed: u64, obs: &mut [f32]) {
         assert_eq!(
             obs.len(),
             self.envs.len() * OBS_LEN,
-            "obs must hold n·154 floats"
+            "obs must hold n·OBSERVATION_LEN floats"
         );
         self.seed = seed;
         for (i, chunk) in obs.chunks_exact_mut(OBS_LEN).enumerate() {
@@ -520,7 +528,7 @@ impl VecEnv {
     /// the world's next episode (same-step autoreset); elsewhere `final_obs` equals `obs`.
     ///
     /// # Panics
-    /// When a buffer length does not match `n` (`n·154` for observations, `n·2` for actions).
+    /// When a buffer length does not match `n` (`n·OBSERVATION_LEN` for observations, `n·2` for actions).
     pub fn step(&mut self, actions: &[f32], out: &mut VecStepBuffers) {
         let VecStepBuffers {
             obs,
@@ -535,7 +543,7 @@ impl VecEnv {
         assert_eq!(actions.len(), 2 * n, "actions must hold n·2 floats");
         assert!(
             obs.len() == n * OBS_LEN && final_obs.len() == n * OBS_LEN,
-            "observations must hold n·154 floats"
+            "observations must hold n·OBSERVATION_LEN floats"
         );
         assert!(
             [
@@ -637,6 +645,23 @@ mod tests {
     }
 
     #[test]
+    fn every_training_preset_pays_any_success_more_than_any_timeout() {
+        // Training actuators keep the chassis' nominal velocity limits, 1 m/s at most.
+        for name in ["paper-train", "paper-literal-train"] {
+            let scenario = Scenario::preset(name).unwrap();
+            assert!(
+                scenario.metrics.success_outweighs_timeout(
+                    1.0,
+                    scenario.control_period_s(),
+                    scenario.max_steps(),
+                    SUBGOAL_MAX_M
+                ),
+                "{name}"
+            );
+        }
+    }
+
+    #[test]
     fn bad_actions_are_sanitised() {
         assert_eq!(sanitise([f32::NAN, f32::INFINITY]), Subgoal::default());
         let clipped = sanitise([30.0, 40.0]);
@@ -661,10 +686,10 @@ mod tests {
         let n = 3;
         let mut big = VecEnv::new(scenario(), n).unwrap();
         let mut shard = VecEnv::new_worlds(scenario(), 1..3).unwrap();
-        let (mut out, mut shard_obs) = (VecStepBuffers::zeroed(n), vec![0.0; 2 * 154]);
+        let (mut out, mut shard_obs) = (VecStepBuffers::zeroed(n), vec![0.0; 2 * OBSERVATION_LEN]);
         big.reset(9, &mut out.obs);
         shard.reset(9, &mut shard_obs);
-        assert_eq!(&out.obs[154..], &shard_obs[..]);
+        assert_eq!(&out.obs[OBSERVATION_LEN..], &shard_obs[..]);
         let mut ended = 0;
         for _ in 0..1200 {
             // Drive every world into something: full speed straight ahead.
@@ -683,13 +708,15 @@ mod tests {
                 if done {
                     ended += 1;
                     assert!(
-                        obs[i * 154..i * 154 + 10].iter().all(|&v| v == 0.0),
+                        obs[i * OBSERVATION_LEN..i * OBSERVATION_LEN + 10]
+                            .iter()
+                            .all(|&v| v == 0.0),
                         "a fresh episode starts without intent"
                     );
                 } else {
                     assert_eq!(
-                        obs[i * 154..(i + 1) * 154],
-                        final_obs[i * 154..(i + 1) * 154]
+                        obs[i * OBSERVATION_LEN..(i + 1) * OBSERVATION_LEN],
+                        final_obs[i * OBSERVATION_LEN..(i + 1) * OBSERVATION_LEN]
                     );
                 }
             }

@@ -157,6 +157,13 @@ impl PathFollower {
         self.tracker.offer(anchor, &packet.waypoints, &self.poses)
     }
 
+    /// Age of the adopted intent at `now` (robot clock: `now −` its anchor stamp), s; 0 without one.
+    pub fn intent_age_s(&self, now: Stamp) -> f64 {
+        self.tracker.intent().map_or(0.0, |intent| {
+            (now.nanos() - intent.anchor_stamp().nanos()) as f64 * 1e-9
+        })
+    }
+
     /// Whether a packet has been adopted.
     pub fn has_intent(&self) -> bool {
         self.tracker.intent().is_some()

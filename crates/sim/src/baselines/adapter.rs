@@ -3,7 +3,7 @@
 //! Per tick: odometry into the core pose buffer, packets re-projected from their echoed `t_a` (paper Eq. 1)
 //! and resampled to 5 look-ahead points at 0.2 m, the LiDAR min-pooled into 144 base-frame bins with
 //! Collision Radius Inflation (`robot radius − the model's asyncshield.trained_radius_m`, paper §V-D), the
-//! 154-float observation v1 through the ONNX policy (core's [`OnnxPolicy`], tract), and its sub-goal to the
+//! 160-float observation v2 (with the odometry twist, the previous sub-goal and the intent's age) through the ONNX policy (core's [`OnnxPolicy`], tract), and its sub-goal to the
 //! shared controller. A failed inference or an unusable scan stops the robot for that tick.
 //!
 //! The same type makes three rows of the tables: *w/o temporal alignment* anchors packets at their arrival
@@ -15,7 +15,7 @@ use asyncshield_core::governor::GovernorConfig;
 use asyncshield_core::intent::IntentConfig;
 use asyncshield_core::math::Point;
 use asyncshield_core::observation::{
-    LIDAR_BINS, LidarBinner, LidarBins, ObservationConfig, observation,
+    LIDAR_BINS, LidarBinner, LidarBins, MotionState, ObservationConfig, observation,
 };
 use asyncshield_core::policy::{LoadError, OnnxPolicy, Policy, Subgoal};
 
@@ -30,6 +30,8 @@ pub struct Adapter {
     observation_config: ObservationConfig,
     binner: LidarBinner,
     bins: LidarBins,
+    /// The policy's sub-goal of the previous tick (zero after a tick without one).
+    previous_subgoal: Subgoal,
     with_governor: bool,
     governor: Option<GovernorConfig>,
 }
@@ -61,9 +63,25 @@ impl Adapter {
             observation_config,
             binner: LidarBinner::default(),
             bins: [0.0; LIDAR_BINS],
+            previous_subgoal: Subgoal::default(),
             with_governor,
             governor: None,
         })
+    }
+
+    fn decide(&mut self, input: &TickInput<'_>) -> Option<Subgoal> {
+        let lookahead = self.follower.update(input.odometry, input.arrivals)?;
+        self.binner
+            .bins(input.scan, &self.observation_config, &mut self.bins)
+            .ok()?;
+        let motion = MotionState {
+            twist: input.odometry.twist,
+            previous_subgoal: self.previous_subgoal,
+            intent_age_s: self.follower.intent_age_s(input.now),
+        };
+        self.policy
+            .subgoal(&observation(&lookahead, &self.bins, &motion))
+            .ok()
     }
 
     /// The Collision Radius Inflation in force, m.
@@ -79,6 +97,7 @@ impl Method for Adapter {
 
     fn reset(&mut self, context: &MethodContext) {
         self.follower.reset();
+        self.previous_subgoal = Subgoal::default();
         self.observation_config = self.observation_config.with_inflation_for(
             context.robot_radius_m,
             self.policy.metadata().trained_radius_m,
@@ -90,13 +109,9 @@ impl Method for Adapter {
     }
 
     fn tick(&mut self, input: &TickInput<'_>) -> Option<Subgoal> {
-        let lookahead = self.follower.update(input.odometry, input.arrivals)?;
-        self.binner
-            .bins(input.scan, &self.observation_config, &mut self.bins)
-            .ok()?;
-        self.policy
-            .subgoal(&observation(&lookahead, &self.bins))
-            .ok()
+        let subgoal = self.decide(input);
+        self.previous_subgoal = subgoal.unwrap_or_default();
+        subgoal
     }
 
     fn executed_intent(&self, out: &mut Vec<Point>) {
@@ -195,6 +210,14 @@ mod tests {
                 }],
             )
             .unwrap();
-        assert_eq!(load().subgoal(&observation(&look, &bins)).unwrap(), subgoal);
+        let motion = MotionState {
+            twist: odometry.twist,
+            previous_subgoal: Subgoal::default(),
+            intent_age_s: 0.0,
+        };
+        assert_eq!(
+            load().subgoal(&observation(&look, &bins, &motion)).unwrap(),
+            subgoal
+        );
     }
 }

@@ -1,0 +1,58 @@
+"""The trainer must learn, not just move parameters: from scratch (no residual on the intent, so the untrained
+policy's near-zero sub-goals go nowhere), PPO-Lagrangian on the real simulator has to learn to drive to the
+intent in an open field. A flipped surrogate sign, or a policy advantage that drops or inverts the reward
+advantage, keeps the success rate at the untrained policy's level and fails this test. Then the cost limit is
+put below any reachable episode cost, so λ must climb on every epoch: a λ update that is skipped, or whose sign
+is flipped, fails it too.
+"""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from asyncshield_train.config import load_config
+from asyncshield_train.ppo_lag import Lagrange
+from asyncshield_train.train import Trainer
+
+asyncshield_env = pytest.importorskip("asyncshield_env")
+
+OPEN_FIELD = Path(__file__).parent / "scenarios" / "open-field.toml"
+# Untrained: 0 % over the first three epochs. Trained for 400 k steps: ≥ 90 % in the runs tried.
+MIN_FINAL_SUCCESS_RATE = 0.6
+MAX_UNTRAINED_SUCCESS_RATE = 0.1
+
+
+def test_ppo_lagrangian_learns_to_drive_to_the_intent(tmp_path):
+    cfg = load_config(
+        Path(__file__).parents[1] / "configs" / "ppo_lag.toml",
+        [
+            f"env.scenario={OPEN_FIELD}",
+            "env.threads=2",
+            "model.residual_on_lookahead=false",
+            "model.init_log_std=-0.5",
+            # From scratch the actor needs a faster step than the residual recipe's 3e-4 to learn this
+            # within the test's budget (measured: 0.97 success by 290 k steps at 1e-3, 0.02 by 400 k at 3e-4).
+            "ppo.actor_lr=1e-3",
+            "run.total_steps=400000",
+            "run.steps_per_epoch=4096",
+            "run.max_wall_s=0.0",
+        ],
+    )
+    trainer = Trainer(cfg, tmp_path, tensorboard=False)
+    for _ in range(3):  # 768 steps per world: every world has finished at least one 600-step episode
+        trainer.train_epoch()
+    untrained = trainer.mean_episode("success")
+    trainer.run(progress=False)
+    final = trainer.mean_episode("success")
+    assert untrained <= MAX_UNTRAINED_SUCCESS_RATE, f"untrained policy already succeeds: {untrained:.2f}"
+    assert final >= MIN_FINAL_SUCCESS_RATE, f"success rate {untrained:.2f} -> {final:.2f} after {trainer.env_steps} steps"
+    assert np.isfinite(trainer.mean_episode("return"))
+    # An open field costs next to nothing, so with d below zero the constraint is violated on every epoch and
+    # a fresh multiplier (no Adam momentum from the epochs where J_c was far below d) must rise by about
+    # lambda_lr each time.
+    trainer.lagrange = Lagrange(-1.0, cfg.lagrange.multiplier_init, cfg.lagrange.lambda_lr, enabled=True)
+    before = trainer.lagrange.value
+    for _ in range(3):
+        trainer.train_epoch()
+    assert trainer.lagrange.value > before + 2 * cfg.lagrange.lambda_lr, f"λ {before} -> {trainer.lagrange.value}"
