@@ -20,8 +20,11 @@ def test_head_learns_the_correction_and_exports(tmp_path):
     export_head(bundle, path)
     env = StandInVecEnv(16)
     env.reset(5)
-    feats, _, _ = env.a2c2_state()
+    feats, base, expert = env.a2c2_state()
     sess = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
     got = np.concatenate([sess.run(["residual"], {"features": f[None]})[0] for f in feats])
     np.testing.assert_allclose(got, reference_residual(bundle, feats), atol=1e-5)
-    assert np.abs(got).max() <= cfg.residual_max_m
+    # On worlds it never trained on, the exported head moves the stale base towards the expert.
+    before = np.linalg.norm(base - expert, axis=1).mean()
+    after = np.linalg.norm(base + got - expert, axis=1).mean()
+    assert after < 0.5 * before, (before, after)

@@ -69,13 +69,17 @@ def test_graph_contract_and_metadata(bundle, tmp_path):
     assert float(meta["asyncshield.subgoal_max_m"]) == pytest.approx(bundle["subgoal_max_m"])
 
 
-def test_fixture_holds_trainer_outputs(bundle, tmp_path):
-    obs = observations(8)
-    fixture = tmp_path / "fixture.json"
-    write_fixture(fixture, "policy.onnx", obs, reference_subgoal(bundle, obs))
+def test_the_fixture_is_what_the_exported_graph_computes(bundle, tmp_path):
+    """What the Rust parity test relies on: the fixture's outputs, within its own tolerance, are what an
+    independent runtime (onnxruntime) computes from the exported graph for its inputs, and they vary."""
+    path, fixture = tmp_path / "policy.onnx", tmp_path / "fixture.json"
+    export_onnx(bundle, path)
+    write_fixture(fixture, "policy.onnx", observations(8), reference_subgoal(bundle, observations(8)))
     data = json.loads(fixture.read_text())
-    np.testing.assert_array_equal(np.array(data["outputs"], np.float32), reference_subgoal(bundle, obs))
-    np.testing.assert_array_equal(np.array(data["inputs"], np.float32), obs)
+    inputs, outputs = np.array(data["inputs"], np.float32), np.array(data["outputs"], np.float32)
+    assert inputs.shape == (8, 160) and outputs.shape == (8, 2) and 0 < data["tolerance"] <= 1e-4
+    np.testing.assert_allclose(onnxruntime_subgoal(path, inputs), outputs, atol=data["tolerance"])
+    assert np.ptp(outputs[:, 0]) > 1e-3, "constant outputs would make the parity check vacuous"
 
 
 @pytest.mark.parametrize("residual_index", [None, 8])
