@@ -24,6 +24,16 @@ fn free_port() -> u16 {
         .port()
 }
 
+/// A check whose tool this machine lacks: skipped with a note locally, a failure under `CI=true` (CI must
+/// never pass a check it did not run).
+fn tool_missing(what: &str) {
+    assert!(
+        std::env::var("CI").as_deref() != Ok("true"),
+        "{what}: required under CI=true"
+    );
+    eprintln!("{what}: check skipped on this machine");
+}
+
 fn daemon_config(port: u16) -> Config {
     let mut c = Config::default();
     c.policy.file = Some(FIXTURE.into());
@@ -817,12 +827,12 @@ mod recorder {
     }
 
     /// The Python `mcap` reader and `rosbags` decode every message from the stored schemas alone (as
-    /// Foxglove does); needs the `.venv` of `scripts/setup-python.sh`, skipped without it.
+    /// Foxglove does); needs the `.venv` of `scripts/setup-python.sh` (skipped without it, except under CI).
     fn python_reads_back(file: &Path, counts: &BTreeMap<&str, u64>) {
         let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
         let python = root.join(".venv/bin/python");
         if !python.exists() {
-            eprintln!("no .venv: Python read-back skipped (scripts/setup-python.sh)");
+            super::tool_missing("no .venv for the Python read-back (scripts/setup-python.sh)");
             return;
         }
         let out = Command::new(python)
@@ -1197,14 +1207,14 @@ mod recorder {
 
 /// The shipped unit passes `systemd-analyze verify` with its `ExecStart` pointed at the built binary. Verify
 /// exits 0 even for values it ignores ("Failed to parse …, ignoring"), so any output is a failure too. Machines
-/// without systemd cannot run it and say so.
+/// without systemd cannot run it and say so (and fail under CI).
 #[test]
 fn the_deploy_unit_passes_systemd_analyze_verify() {
     let Ok(probe) = std::process::Command::new("systemd-analyze")
         .arg("--version")
         .output()
     else {
-        eprintln!("systemd-analyze is not installed: unit not verified on this machine");
+        tool_missing("systemd-analyze is not installed: the unit cannot be verified");
         return;
     };
     assert!(probe.status.success());
