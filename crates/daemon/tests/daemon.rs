@@ -832,7 +832,7 @@ mod recorder {
         let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
         let python = root.join(".venv/bin/python");
         if !python.exists() {
-            super::tool_missing("no .venv for the Python read-back (scripts/setup-python.sh)");
+            tool_missing("no .venv for the Python read-back (scripts/setup-python.sh)");
             return;
         }
         let out = Command::new(python)
