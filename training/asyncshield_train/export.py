@@ -40,6 +40,11 @@ def smooth_norm_nodes(x: str, out: str) -> list:
     ]
 
 
+def correction_radius_m(bundle: dict) -> float:
+    """The residual's correction radius; bundles from before `model.correction_max_m` used the sub-goal's."""
+    return bundle.get("correction_max_m") or bundle["subgoal_max_m"]
+
+
 def build_model(bundle: dict) -> onnx.ModelProto:
     actor = bundle["actor"]
     layers = actor["mlp"]
@@ -88,8 +93,7 @@ def build_model(bundle: dict) -> onnx.ModelProto:
             numpy_helper.from_array(np.array([1], np.int64), "target_axis"),
             numpy_helper.from_array(np.array(1.0, np.float32), "one"),
         ]
-        correction_max_m = bundle.get("correction_max_m") or bundle["subgoal_max_m"]
-        inits.append(numpy_helper.from_array(np.array(correction_max_m, np.float32), "correction_max_m"))
+        inits.append(numpy_helper.from_array(np.array(correction_radius_m(bundle), np.float32), "correction_max_m"))
         nodes += [
             helper.make_node("Mul", ["squashed", "correction_max_m"], ["correction"]),
             helper.make_node("Slice", [INPUT_NAME, "target_start", "target_end", "target_axis"], ["target"]),
@@ -128,7 +132,7 @@ def reference_subgoal(bundle: dict, obs: np.ndarray) -> np.ndarray:
         bundle["activation"],
         bundle["subgoal_max_m"],
         bundle.get("residual_index"),
-        bundle.get("correction_max_m") or bundle["subgoal_max_m"],
+        correction_radius_m(bundle),
     )
 
 

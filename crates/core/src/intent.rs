@@ -159,6 +159,11 @@ impl Intent {
         self.anchor_stamp
     }
 
+    /// How old the intent is at `now` (robot clock): `now − t_a`, s.
+    pub fn age_s(&self, now: Stamp) -> f64 {
+        (now.nanos() - self.anchor_stamp.nanos()) as f64 * 1e-9
+    }
+
     /// `T(t_a)`: the robot pose in the odometry frame at the anchor stamp.
     pub fn anchor_pose(&self) -> &Pose {
         &self.anchor_pose

@@ -425,10 +425,6 @@ impl Pipeline {
         let dt_s = self.last_tick.map_or(period_s, |t| (now - t) as f64 * 1e-9);
         self.last_tick = Some(now);
         let (state, decision) = self.decide(now);
-        self.previous_subgoal = match decision {
-            Decision::Follow(goal) => goal,
-            Decision::Halt | Decision::Stop => Subgoal::default(),
-        };
         let mut subgoal = None;
         let command = match decision {
             Decision::Halt => {
@@ -453,6 +449,7 @@ impl Pipeline {
                 governed
             }
         };
+        self.previous_subgoal = subgoal.unwrap_or_default();
         let (state, command) = if command.is_finite() {
             (state, command)
         } else {
@@ -495,9 +492,7 @@ impl Pipeline {
             return (State::WaitingForIntent, Decision::Stop);
         };
         let intent_age_s = match (self.robot_now(now), self.tracker.intent()) {
-            (Some(robot_now), Some(intent)) => {
-                (robot_now.nanos() - intent.anchor_stamp().nanos()) as f64 * 1e-9
-            }
+            (Some(robot_now), Some(intent)) => intent.age_s(robot_now),
             _ => 0.0,
         };
         let motion = MotionState {

@@ -159,9 +159,9 @@ impl PathFollower {
 
     /// Age of the adopted intent at `now` (robot clock: `now −` its anchor stamp), s; 0 without one.
     pub fn intent_age_s(&self, now: Stamp) -> f64 {
-        self.tracker.intent().map_or(0.0, |intent| {
-            (now.nanos() - intent.anchor_stamp().nanos()) as f64 * 1e-9
-        })
+        self.tracker
+            .intent()
+            .map_or(0.0, |intent| intent.age_s(now))
     }
 
     /// Whether a packet has been adopted.
