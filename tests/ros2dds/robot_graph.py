@@ -13,7 +13,8 @@ It behaves towards DDS as a ROS 2 node on rmw_cyclonedds (Jazzy) does:
 The "robot" integrates the `cmd_vel` it receives (unicycle) and publishes that pose as odometry at
 `--odom-hz` (robot clock = wall clock, as a real base's driver stamps) and an open-space scan (`+inf`: no return
 within range) at `--scan-hz`. `--transport zenoh` publishes the same CDR bytes on Zenoh keys instead (the
-baseline without the bridge). Commands on stdin: `stop_odom` (the base's odometry dies; scans go on), `reset_latency`, `quit`.
+baseline without the bridge). Commands on stdin: `stop_odom` (the base's odometry dies; scans go on), `report_qos` (the QoS of the DDS
+endpoints matched with ours: the bridge's), `reset_latency`, `quit`.
 Events on stdout, one JSON object a line: `ready`, `cmd_vel` (each command received, with its monotonic arrival
 time), `odom_stopped`, and on `quit` a `summary` with the odometry → next `cmd_vel` latencies.
 """
@@ -280,6 +281,21 @@ def main():
             node_namespace="/", node_name="robot_graph", reader_gid_seq=[gid(cmd_r)],
             writer_gid_seq=[gid(odom_w), gid(scan_w)])]))
         write_odom, write_scan = odom_w.write, scan_w.write
+
+        def matched_qos():
+            # The QoS of the bridge's own DDS endpoints that matched ours: how it maps each ROS topic.
+            def describe(endpoint):
+                q = endpoint.qos
+                return {"reliability": type(q[Policy.Reliability]).__name__.rsplit(".", 1)[-1],
+                        "durability": str(q[Policy.Durability]).rsplit(".", 1)[-1],
+                        "history": str(q[Policy.History]).replace("Policy.History.", "")}
+
+            out = {}
+            for name, entity, lookup in (("odom", odom_w, odom_w.get_matched_subscription_data),
+                                         ("scan", scan_w, scan_w.get_matched_subscription_data)):
+                out[name] = [describe(lookup(h)) for h in entity.get_matched_subscriptions()]
+            out["cmd_vel"] = [describe(cmd_r.get_matched_publication_data(h)) for h in cmd_r.get_matched_publications()]
+            return out
     else:
         import zenoh  # the baseline without the bridge: the same CDR bytes straight on Zenoh
 
@@ -335,6 +351,8 @@ def main():
                 state["odom_on"] = False
                 state["pending_odom"].clear()
             emit("odom_stopped", t=time.monotonic())
+        elif command == "report_qos":
+            emit("qos", matched=matched_qos() if args.transport == "dds" else None)
         elif command == "reset_latency":  # measure from here on (after start-up)
             with lock:
                 state["latencies"].clear()

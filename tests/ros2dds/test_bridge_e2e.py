@@ -41,6 +41,25 @@ def check_command(event, stamped):
             assert abs(sec + nanosec * 1e-9 - time.time()) < 5.0, event
 
 
+# The QoS of the bridge's DDS endpoints matched with the robot's: it mirrors each ROS endpoint's QoS (the
+# robot: odom and cmd_vel with the ROS default profile, scan with the sensor-data profile).
+BRIDGE_QOS = {
+    "odom": {"reliability": "Reliable", "durability": "Volatile", "history": "KeepLast(depth=10)"},
+    "scan": {"reliability": "BestEffort", "durability": "Volatile", "history": "KeepLast(depth=5)"},
+    "cmd_vel": {"reliability": "Reliable", "durability": "Volatile", "history": "KeepLast(depth=10)"},
+}
+
+
+def check_bridge_qos(stack):
+    stack.send("report_qos")
+    deadline = time.monotonic() + 5
+    while (event := stack.next_event(deadline)) is not None and event["event"] != "qos":
+        pass
+    assert event is not None, "the robot graph did not report its matched QoS"
+    # Exactly one matched endpoint per topic, the bridge's.
+    assert event["matched"] == {topic: [qos] for topic, qos in BRIDGE_QOS.items()}, event
+
+
 def drive_then_lose_odometry(stack, stamped):
     """Commands with motion while odometry, scans and intents flow; then the watchdog zero on DDS."""
     moving, commands = 0, 0
@@ -55,6 +74,7 @@ def drive_then_lose_odometry(stack, stamped):
         if event["twist"][0] > 0.05:
             moving += 1
     last_before = event  # moving
+    check_bridge_qos(stack)
     stack.send("stop_odom")
     stopped_at, zero_at = None, None
     deadline = time.monotonic() + 5
