@@ -149,6 +149,20 @@ class Stack:
                 self.events.put({"event": "garbage", "line": line})
         self.events.put({"event": "eof"})
 
+    def zenoh_keys(self, seconds):
+        """Every key published on the bridge's Zenoh side during `seconds`, seen by a plain Zenoh client."""
+        import zenoh
+
+        conf = zenoh.Config()
+        conf.insert_json5("scouting/multicast/enabled", "false")
+        conf.insert_json5("connect/endpoints", json.dumps([self.endpoint]))
+        keys = set()
+        with zenoh.open(conf) as session:
+            sub = session.declare_subscriber("**", lambda sample: keys.add(str(sample.key_expr)))
+            time.sleep(seconds)
+            sub.undeclare()
+        return keys
+
     def send(self, command):
         self.procs["robot"].stdin.write(command + "\n")
         self.procs["robot"].stdin.flush()

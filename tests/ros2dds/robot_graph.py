@@ -9,6 +9,7 @@ It behaves towards DDS as a ROS 2 node on rmw_cyclonedds (Jazzy) does:
 - its node is announced on `ros_discovery_info` (`rmw_dds_common::msg::dds_::ParticipantEntitiesInfo_`,
   16-byte GIDs as since Iron; reliable, transient-local, keep-last 1): zenoh-bridge-ros2dds routes a DDS
   reader or writer only once a ROS node owns it.
+It also publishes a tiny camera image (`rt/camera/image_raw`) that the daemon does not use.
 
 The "robot" integrates the `cmd_vel` it receives (unicycle) and publishes that pose as odometry at
 `--odom-hz` (robot clock = wall clock, as a real base's driver stamps) and an open-space scan (`+inf`: no return
@@ -134,6 +135,17 @@ class LaserScan_(IdlStruct, typename="sensor_msgs::msg::dds_::LaserScan_"):
     range_max: float32
     ranges: sequence[float32]
     intensities: sequence[float32]
+
+
+@dataclass
+class Image_(IdlStruct, typename="sensor_msgs::msg::dds_::Image_"):
+    header: Header_
+    height: uint32
+    width: uint32
+    encoding: str
+    is_bigendian: uint8
+    step: uint32
+    data: sequence[uint8]
 
 
 @dataclass
@@ -273,14 +285,25 @@ def main():
             for sample in reader.take(N=32):
                 on_cmd(sample, arrival)
 
+        # A camera the daemon does not need: the shipped bridge config must keep it off Zenoh.
+        camera_w = DataWriter(dp, Topic(dp, "rt/" + ros_name("camera/image_raw"), Image_, qos=QOS_SENSOR_DATA),
+                              qos=QOS_SENSOR_DATA)
         cmd_r = DataReader(dp, Topic(dp, "rt/" + ros_name("cmd_vel"), cmd_type, qos=QOS_DEFAULT), qos=QOS_DEFAULT,
                            listener=Listener(on_data_available=on_data))
         info_w = DataWriter(dp, Topic(dp, "ros_discovery_info", ParticipantEntitiesInfo_, qos=QOS_DISCOVERY_INFO),
                             qos=QOS_DISCOVERY_INFO)
         info_w.write(ParticipantEntitiesInfo_(gid=gid(dp), node_entities_info_seq=[NodeEntitiesInfo_(
             node_namespace="/", node_name="robot_graph", reader_gid_seq=[gid(cmd_r)],
-            writer_gid_seq=[gid(odom_w), gid(scan_w)])]))
-        write_odom, write_scan = odom_w.write, scan_w.write
+            writer_gid_seq=[gid(odom_w), gid(scan_w), gid(camera_w)])]))
+        image = Image_(header=Header_(stamp=Time_(sec=0, nanosec=0), frame_id="camera"), height=2, width=2,
+                       encoding="mono8", is_bigendian=0, step=2, data=[0, 64, 128, 255])
+
+        def write_scan(msg):  # the camera frame rides along with each scan
+            scan_w.write(msg)
+            image.header.stamp = msg.header.stamp
+            camera_w.write(image)
+
+        write_odom = odom_w.write
 
         def matched_qos():
             # The QoS of the bridge's own DDS endpoints that matched ours: how it maps each ROS topic.

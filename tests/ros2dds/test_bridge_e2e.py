@@ -56,8 +56,21 @@ def check_bridge_qos(stack):
     while (event := stack.next_event(deadline)) is not None and event["event"] != "qos":
         pass
     assert event is not None, "the robot graph did not report its matched QoS"
-    # Exactly one matched endpoint per topic, the bridge's.
-    assert event["matched"] == {topic: [qos] for topic, qos in BRIDGE_QOS.items()}, event
+    # Exactly one matched endpoint per routed topic, the bridge's.
+    matched = {topic: event["matched"][topic] for topic in BRIDGE_QOS}
+    assert matched == {topic: [qos] for topic, qos in BRIDGE_QOS.items()}, event
+
+
+def check_zenoh_keys(stack, zenoh_ns):
+    """The keys the ROS topics get on Zenoh: `rt/odom` is `odom` (under the namespace); the camera, outside the
+    config's allow list, absent even though this subscriber on `**` wants it (the bridge reads a DDS topic only
+    while some Zenoh subscriber matches its key, so only a catch-all subscriber shows that)."""
+    prefix = f"{zenoh_ns}/" if zenoh_ns else ""
+    keys = stack.zenoh_keys(1.5)
+    expected = {prefix + k for k in ("odom", "scan", "cmd_vel", "asyncshield/intent", "asyncshield/status")}
+    assert expected <= keys, (expected - keys, keys)
+    assert not [k for k in keys if "camera" in k], keys
+    assert all(k.startswith(prefix) for k in keys), keys
 
 
 def drive_then_lose_odometry(stack, stamped):
@@ -75,6 +88,7 @@ def drive_then_lose_odometry(stack, stamped):
             moving += 1
     last_before = event  # moving
     check_bridge_qos(stack)
+    check_zenoh_keys(stack, stack.opts["zenoh_ns"])
     stack.send("stop_odom")
     stopped_at, zero_at = None, None
     deadline = time.monotonic() + 5
