@@ -38,7 +38,7 @@ def stamp_of(payload):
 
 
 def run(transport, seconds, tmp):
-    stack = Stack(tmp, transport=transport, stamped=True, goal=(200.0, 0.0), log_odom=True).start()
+    stack = Stack(tmp, transport=transport, stamped=True, goal=(200.0, 0.0), log_odom=True)
     probe_odom, probe_cmd = {}, {}
     lock = threading.Lock()
 
@@ -54,6 +54,7 @@ def run(transport, seconds, tmp):
     conf.insert_json5("connect/endpoints", json.dumps([stack.endpoint]))
     odom_pub, cmd_recv = {}, {}
     try:
+        stack.start()
         with zenoh.open(conf) as session:
             subs = [session.declare_subscriber("odom", on(probe_odom)),  # noqa: F841 (kept alive)
                     session.declare_subscriber("cmd_vel", on(probe_cmd))]

@@ -132,8 +132,9 @@ SCENARIOS = {
 @pytest.mark.parametrize("scenario", SCENARIOS)
 def test_daemon_drives_a_dds_robot_through_the_bridge_and_stops_it_when_odometry_dies(scenario, tmp_path):
     options = SCENARIOS[scenario]
-    stack = Stack(tmp_path, **options).start()
+    stack = Stack(tmp_path, **options)
     try:
+        stack.start()
         delay = drive_then_lose_odometry(stack, options.get("stamped", False))
         print(f"{scenario}: watchdog zero on DDS {delay * 1000:.0f} ms after the DDS odometry stopped")
     finally:
