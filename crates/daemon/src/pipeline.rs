@@ -884,6 +884,186 @@ mod tests {
         }
     }
 
+    /// The exact timing claim behind the real-Zenoh watchdog tests (`crates/daemon/tests/daemon.rs`, which
+    /// only check that the zero arrives): whatever the phase of the last arrival between two ticks, the first
+    /// tick that sees an input older than its timeout is the one that stops, and it comes at most one tick
+    /// period after the timeout ran out. Odometry and scans halt (zero on that very tick); the intent
+    /// decelerates. Ages are compared strictly: exactly at the timeout the input still counts as fresh.
+    #[test]
+    fn each_watchdog_stops_on_the_first_tick_past_its_timeout_at_any_phase() {
+        let config = config();
+        let period = secs_to_ns(1.0 / config.control.rate_hz);
+        let w = &config.watchdog;
+        let cases = [
+            (
+                InputKind::Odometry,
+                secs_to_ns(w.odom_timeout_s),
+                State::OdometryStale,
+            ),
+            (
+                InputKind::Scan,
+                secs_to_ns(w.scan_timeout_s),
+                State::ScanStale,
+            ),
+            (
+                InputKind::Intent,
+                secs_to_ns(w.intent_timeout_s),
+                State::IntentExpired,
+            ),
+        ];
+        for (stale, timeout, expected) in cases {
+            for phase in [0, MS, 17 * MS, 25 * MS, 49 * MS, period - 1] {
+                let mut p = warm(&config);
+                // The stale input's last arrival, `phase` after the tick at 1.0 s.
+                let last = 1000 * MS + phase;
+                let feed = |p: &mut Pipeline, kind: InputKind, t: MonoNs| match kind {
+                    InputKind::Odometry => p.on_input(kind, t, &odom(t, 1.0, 0.0, 0.0)),
+                    InputKind::Scan => p.on_input(kind, t, &scan(t, 4.0)),
+                    InputKind::Intent => p.on_input(kind, t, &straight_path(t - 500 * MS)),
+                };
+                p.on_input(InputKind::Intent, 1000 * MS, &straight_path(500 * MS));
+                feed(&mut p, InputKind::Odometry, last);
+                feed(&mut p, InputKind::Scan, last);
+                feed(&mut p, stale, last);
+                let mut now = 1000 * MS;
+                let mut speed = 0.0;
+                let stopped = loop {
+                    now += period;
+                    for kind in [InputKind::Odometry, InputKind::Scan] {
+                        if kind != stale {
+                            feed(&mut p, kind, now);
+                        }
+                    }
+                    let out = p.tick(now);
+                    if out.state != State::Tracking {
+                        break out;
+                    }
+                    assert!(
+                        now - last <= timeout,
+                        "{stale:?}, phase {phase}: still tracking at age {}",
+                        now - last
+                    );
+                    speed = twist(&out).linear.x;
+                };
+                let age = now - last;
+                assert_eq!(stopped.state, expected, "{stale:?}, phase {phase}");
+                assert!(
+                    age > timeout && age <= timeout + period,
+                    "{stale:?}, phase {phase}: stopped at age {age} ns, timeout {timeout} ns"
+                );
+                assert!(speed > 0.0, "{stale:?}, phase {phase}: it moved first");
+                let first = twist(&stopped);
+                if stale == InputKind::Intent {
+                    assert!(
+                        first.linear.x > 0.0 && first.linear.x < speed,
+                        "{stale:?}, phase {phase}: decelerates ({first:?} after {speed})"
+                    );
+                } else {
+                    assert_eq!(first, msg::Twist::default(), "{stale:?}, phase {phase}");
+                }
+            }
+        }
+    }
+
+    /// The boundary itself, one nanosecond apart, for every watchdog.
+    #[test]
+    fn a_watchdog_fires_one_nanosecond_after_its_timeout_not_at_it() {
+        let config = config();
+        let w = &config.watchdog;
+        for (stale, timeout_s, expected) in [
+            (InputKind::Odometry, w.odom_timeout_s, State::OdometryStale),
+            (InputKind::Scan, w.scan_timeout_s, State::ScanStale),
+            (InputKind::Intent, w.intent_timeout_s, State::IntentExpired),
+        ] {
+            let timeout = secs_to_ns(timeout_s);
+            // Every input last arrived at 1.0 s; the other sensor keeps arriving every 20 ms up to `at`.
+            let run = |at: MonoNs| {
+                let mut p = warm(&config);
+                p.on_input(InputKind::Intent, 1000 * MS, &straight_path(500 * MS));
+                let mut t = 1000 * MS;
+                while t < at {
+                    t = (t + 20 * MS).min(at);
+                    if stale != InputKind::Odometry {
+                        p.on_input(InputKind::Odometry, t, &odom(t, 1.0, 0.0, 0.0));
+                    }
+                    if stale != InputKind::Scan {
+                        p.on_input(InputKind::Scan, t, &scan(t, 4.0));
+                    }
+                }
+                p.tick(at)
+            };
+            let at_timeout = run(1000 * MS + timeout);
+            assert_eq!(at_timeout.state, State::Tracking, "{stale:?}");
+            let after = run(1000 * MS + timeout + 1);
+            assert_eq!(after.state, expected);
+            if stale != InputKind::Intent {
+                assert_eq!(twist(&after), msg::Twist::default(), "{stale:?}");
+            }
+        }
+    }
+
+    /// What shutdown publishes (`runtime::run` after SIGTERM / SIGINT, three times, one tick apart; the
+    /// real-process test checks that it arrives before the exit): a zero command whatever the pipeline was
+    /// doing, stamped with the robot-clock estimate at the moment of shutdown.
+    #[test]
+    fn the_shutdown_command_is_zero_mid_motion_and_stamped_on_the_robot_clock() {
+        for stamped in [false, true] {
+            let mut c = config();
+            c.control.cmd_vel_stamped = stamped;
+            let mut p = warm(&c);
+            p.on_input(InputKind::Intent, 1000 * MS, &straight_path(500 * MS));
+            let mut now = 1000 * MS;
+            for _ in 0..10 {
+                now += 50 * MS;
+                p.on_input(InputKind::Odometry, now, &odom(now, 1.0, 0.0, 0.0));
+                p.on_input(InputKind::Scan, now, &scan(now, 4.0));
+                assert_eq!(p.tick(now).state, State::Tracking);
+            }
+            assert!(
+                p.status(now, LoopTiming::default()).command[0] > 0.1,
+                "moving"
+            );
+            let at = now + 7 * MS;
+            let zero = p.zero_cmd_vel(at);
+            if stamped {
+                let z = msg::TwistStamped::from_cdr(&zero, 1024).unwrap();
+                assert_eq!(z.twist, msg::Twist::default());
+                // The newest odometry (stamp = arrival = `now`) plus the 7 ms since.
+                assert_eq!(
+                    Stamp::from_ros(z.header.stamp.sec, z.header.stamp.nanosec).unwrap(),
+                    Stamp(at)
+                );
+            } else {
+                assert_eq!(
+                    msg::Twist::from_cdr(&zero, 1024).unwrap(),
+                    msg::Twist::default()
+                );
+            }
+        }
+    }
+
+    /// The status's intent latency is the adopted anchor's age on the robot clock (the real-Zenoh test
+    /// only checks that it is at least the age the packet was sent with).
+    #[test]
+    fn the_status_reports_the_intent_latency_on_the_robot_clock() {
+        let config = config();
+        let mut p = warm(&config);
+        assert_eq!(
+            p.status(1000 * MS, LoopTiming::default()).intent_latency_s,
+            None
+        );
+        p.on_input(InputKind::Intent, 1000 * MS, &straight_path(700 * MS));
+        assert_eq!(p.tick(1000 * MS).state, State::Tracking);
+        // Newest odometry stamped 1.0 s arrived at 1.0 s; 130 ms later the anchor at 0.7 s is 0.43 s old.
+        let s = p.status(1130 * MS, LoopTiming::default());
+        assert!(
+            (s.intent_latency_s.unwrap() - 0.43).abs() < 1e-9,
+            "{:?}",
+            s.intent_latency_s
+        );
+        assert_eq!(s.intent_anchor_ns, Some(700 * MS));
+    }
+
     #[test]
     fn intent_timeout_decelerates_to_a_stop() {
         let config = config();
