@@ -25,10 +25,16 @@ BRIDGE = Path(os.environ.get("ASYNCSHIELD_BRIDGE",
 DAEMON = Path(os.environ.get("CARGO_TARGET_DIR", CACHE / "target")) / "debug" / "asyncshield"
 BRIDGE_CONFIG = ROOT / "deploy" / "zenoh-bridge-ros2dds.json5"
 DAEMON_CONFIG = ROOT / "deploy" / "asyncshield.toml"
-# The bridge's CycloneDDS on the loopback interface (appended to the plugin's own LOCALHOST-range fragment):
-# nothing of this test leaves the machine.
-CYCLONEDDS_LOOPBACK = "<CycloneDDS><Domain><General><Interfaces><NetworkInterface address=\"127.0.0.1\"/>" \
-                      "</Interfaces></General></Domain></CycloneDDS>"
+# The bridge's CycloneDDS as the robot graph's (robot_graph.py): the loopback interface, no multicast,
+# localhost as the static peer, i.e. rmw_cyclonedds' LOCALHOST discovery range. Appended to the plugin's own
+# fragment (the same for Iron+; nothing for Humble, where the plugin ignores the range): nothing of this test
+# leaves the machine.
+CYCLONEDDS_LOOPBACK = (
+    "<CycloneDDS><Domain><General><Interfaces><NetworkInterface address=\"127.0.0.1\"/></Interfaces>"
+    "<AllowMulticast>false</AllowMulticast></General><Discovery><ParticipantIndex>auto</ParticipantIndex>"
+    "<MaxAutoParticipantIndex>32</MaxAutoParticipantIndex><Peers><Peer address=\"localhost\"/></Peers>"
+    "</Discovery></Domain></CycloneDDS>"
+)
 
 
 def free_port():
@@ -57,7 +63,7 @@ class Stack:
     `ros_ns`: the ROS graph's own namespace; `zenoh_ns`: the daemon's and the cloud's namespace."""
 
     def __init__(self, tmp_path, *, bridge_ns="", ros_ns="", zenoh_ns="", stamped=False, transport="dds",
-                 goal=(6.0, 0.0), log_odom=False):
+                 goal=(6.0, 0.0), log_odom=False, distro="jazzy"):
         for exe in (BRIDGE, DAEMON):
             if not exe.exists():
                 raise FileNotFoundError(f"{exe} is missing: run scripts/ros2dds-e2e (it builds both)")
@@ -70,7 +76,7 @@ class Stack:
         self.logs = {}
         self.events = queue.Queue()
         self.opts = dict(bridge_ns=bridge_ns, ros_ns=ros_ns, zenoh_ns=zenoh_ns, stamped=stamped,
-                         transport=transport, goal=goal, log_odom=log_odom)
+                         transport=transport, goal=goal, log_odom=log_odom, distro=distro)
 
     def _spawn(self, name, argv, env=None, stdin=False, stdout_pipe=True):
         log = open(self.tmp / f"{name}.log", "w")
@@ -111,11 +117,11 @@ class Stack:
         if o["bridge_ns"]:
             argv += ["-n", o["bridge_ns"]]
         self._spawn("bridge", argv, stdout_pipe=False,
-                    env={"ROS_DISTRO": "jazzy", "CYCLONEDDS_URI": CYCLONEDDS_LOOPBACK, "NO_COLOR": "1",
+                    env={"ROS_DISTRO": o["distro"], "CYCLONEDDS_URI": CYCLONEDDS_LOOPBACK, "NO_COLOR": "1",
                          "RUST_LOG": os.environ.get("BRIDGE_LOG", "z=info")})
         self._wait_in_log("bridge", "ready: zenoh id", 30)
         robot_argv = [sys.executable, str(HERE / "robot_graph.py"), "--transport", o["transport"],
-                      "--domain", str(self.domain)]
+                      "--domain", str(self.domain), "--distro", o["distro"]]
         if o["transport"] == "zenoh":
             robot_argv += ["--zenoh-connect", self.endpoint, "--zenoh-namespace", o["zenoh_ns"]]
         if o["ros_ns"]:

@@ -7,15 +7,15 @@ It behaves towards DDS as a ROS 2 node on rmw_cyclonedds (Jazzy) does:
 - ROS 2 QoS: `odom` and `cmd_vel` with the default profile (reliable, volatile, keep-last 10), `scan` with the
   sensor-data profile (best-effort, volatile, keep-last 5), as LiDAR drivers publish;
 - its node is announced on `ros_discovery_info` (`rmw_dds_common::msg::dds_::ParticipantEntitiesInfo_`,
-  16-byte GIDs as since Iron; reliable, transient-local, keep-last 1): zenoh-bridge-ros2dds routes a DDS
-  reader or writer only once a ROS node owns it.
+  16-byte GIDs as since Iron, 24 with `--distro humble`; reliable, transient-local, keep-last 1):
+  zenoh-bridge-ros2dds routes a DDS reader or writer only once a ROS node owns it.
 It also publishes a tiny camera image (`rt/camera/image_raw`) that the daemon does not use.
 
 The "robot" integrates the `cmd_vel` it receives (unicycle) and publishes that pose as odometry at
 `--odom-hz` (robot clock = wall clock, as a real base's driver stamps) and an open-space scan (`+inf`: no return
 within range) at `--scan-hz`. `--transport zenoh` publishes the same CDR bytes on Zenoh keys instead (the
-baseline without the bridge). Commands on stdin: `stop_odom` (the base's odometry dies; scans go on), `report_qos` (the QoS of the DDS
-endpoints matched with ours: the bridge's), `reset_latency`, `quit`.
+baseline without the bridge). Commands on stdin: `stop_odom` (the base's odometry dies; scans go on),
+`report_qos` (the QoS of the DDS endpoints matched with ours: the bridge's), `reset_latency`, `quit`.
 Events on stdout, one JSON object a line: `ready`, `cmd_vel` (each command received, with its monotonic arrival
 time), `odom_stopped`, and on `quit` a `summary` with the odometry → next `cmd_vel` latencies.
 """
@@ -148,23 +148,31 @@ class Image_(IdlStruct, typename="sensor_msgs::msg::dds_::Image_"):
     data: sequence[uint8]
 
 
-@dataclass
-class Gid_(IdlStruct, typename="rmw_dds_common::msg::dds_::Gid_"):
-    data: array[uint8, 16]
+def discovery_info_types(gid_bytes):
+    """rmw_dds_common's ParticipantEntitiesInfo: GIDs of 16 bytes since Iron (Jazzy), 24 in Humble. Built once
+    per process: both layouts share the type names, as they do on the wire."""
 
+    @dataclass
+    class Gid_(IdlStruct, typename="rmw_dds_common::msg::dds_::Gid_"):
+        data: array[uint8, gid_bytes]
 
-@dataclass
-class NodeEntitiesInfo_(IdlStruct, typename="rmw_dds_common::msg::dds_::NodeEntitiesInfo_"):
-    node_namespace: str
-    node_name: str
-    reader_gid_seq: sequence[Gid_] = field(default_factory=list)
-    writer_gid_seq: sequence[Gid_] = field(default_factory=list)
+    @dataclass
+    class NodeEntitiesInfo_(IdlStruct, typename="rmw_dds_common::msg::dds_::NodeEntitiesInfo_"):
+        node_namespace: str
+        node_name: str
+        reader_gid_seq: sequence[Gid_] = field(default_factory=list)
+        writer_gid_seq: sequence[Gid_] = field(default_factory=list)
 
+    @dataclass
+    class ParticipantEntitiesInfo_(IdlStruct, typename="rmw_dds_common::msg::dds_::ParticipantEntitiesInfo_"):
+        gid: Gid_
+        node_entities_info_seq: sequence[NodeEntitiesInfo_] = field(default_factory=list)
 
-@dataclass
-class ParticipantEntitiesInfo_(IdlStruct, typename="rmw_dds_common::msg::dds_::ParticipantEntitiesInfo_"):
-    gid: Gid_
-    node_entities_info_seq: sequence[NodeEntitiesInfo_] = field(default_factory=list)
+    def gid(entity):
+        # The 16-byte DDS GUID; Humble's rmw pads it with zeros to 24.
+        return Gid_(data=list(entity.guid.bytes) + [0] * (gid_bytes - 16))
+
+    return gid, NodeEntitiesInfo_, ParticipantEntitiesInfo_
 
 
 XCDR1 = Policy.DataRepresentation(use_cdrv0_representation=True)  # rmw_cyclonedds writes XCDR1 only
@@ -173,10 +181,6 @@ QOS_DEFAULT = Qos(Policy.Reliability.Reliable(duration(milliseconds=100)), Polic
 QOS_SENSOR_DATA = Qos(Policy.Reliability.BestEffort, Policy.History.KeepLast(5), Policy.Durability.Volatile, XCDR1)
 QOS_DISCOVERY_INFO = Qos(Policy.Reliability.Reliable(duration(milliseconds=100)), Policy.History.KeepLast(1),
                          Policy.Durability.TransientLocal, XCDR1)
-
-
-def gid(entity):
-    return Gid_(data=list(entity.guid.bytes))  # the 16-byte DDS GUID, as rmw_cyclonedds' GID since Iron
 
 
 def stamp_now():
@@ -248,6 +252,8 @@ def main():
     parser.add_argument("--odom-hz", type=float, default=50.0)
     parser.add_argument("--scan-hz", type=float, default=10.0)
     parser.add_argument("--beams", type=int, default=360)
+    parser.add_argument("--distro", choices=("jazzy", "humble"), default="jazzy",
+                        help="the rmw whose ros_discovery_info layout to speak (16- or 24-byte GIDs)")
     parser.add_argument("--log-odom", action="store_true", help="an `odom` event per sample (publish time, stamp)")
     args = parser.parse_args()
 
@@ -290,6 +296,7 @@ def main():
                               qos=QOS_SENSOR_DATA)
         cmd_r = DataReader(dp, Topic(dp, "rt/" + ros_name("cmd_vel"), cmd_type, qos=QOS_DEFAULT), qos=QOS_DEFAULT,
                            listener=Listener(on_data_available=on_data))
+        gid, NodeEntitiesInfo_, ParticipantEntitiesInfo_ = discovery_info_types(24 if args.distro == "humble" else 16)
         info_w = DataWriter(dp, Topic(dp, "ros_discovery_info", ParticipantEntitiesInfo_, qos=QOS_DISCOVERY_INFO),
                             qos=QOS_DISCOVERY_INFO)
         info_w.write(ParticipantEntitiesInfo_(gid=gid(dp), node_entities_info_seq=[NodeEntitiesInfo_(

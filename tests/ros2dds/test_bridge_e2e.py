@@ -126,6 +126,8 @@ SCENARIOS = {
     "ros_namespace": dict(ros_ns="robot1", zenoh_ns="robot1"),
     # control.cmd_vel_stamped = true: geometry_msgs/TwistStamped on rt/cmd_vel (ROS 2 Jazzy's controllers).
     "twist_stamped": dict(stamped=True),
+    # A Humble robot (24-byte GIDs in ros_discovery_info) with the bridge's ROS_DISTRO set to match.
+    "humble": dict(distro="humble"),
 }
 
 
