@@ -116,10 +116,8 @@ class Stack:
         argv = [str(BRIDGE), "-c", str(BRIDGE_CONFIG), "-l", self.endpoint, "-d", str(self.domain)]
         if o["bridge_ns"]:
             argv += ["-n", o["bridge_ns"]]
-        self._spawn("bridge", argv, stdout_pipe=False,
-                    env={"ROS_DISTRO": o["distro"], "CYCLONEDDS_URI": CYCLONEDDS_LOOPBACK, "NO_COLOR": "1",
-                         "RUST_LOG": os.environ.get("BRIDGE_LOG", "z=info")})
-        self._wait_in_log("bridge", "ready: zenoh id", 30)
+        self.bridge_argv = argv
+        self.start_bridge("bridge")
         robot_argv = [sys.executable, str(HERE / "robot_graph.py"), "--transport", o["transport"],
                       "--domain", str(self.domain), "--distro", o["distro"]]
         if o["transport"] == "zenoh":
@@ -146,6 +144,19 @@ class Stack:
         self._spawn("daemon", daemon_argv, stdout_pipe=False)
         self.started_s = time.monotonic() - t0
         return self
+
+    def start_bridge(self, name):
+        self._spawn(name, self.bridge_argv, stdout_pipe=False,
+                    env={"ROS_DISTRO": self.opts["distro"], "CYCLONEDDS_URI": CYCLONEDDS_LOOPBACK, "NO_COLOR": "1",
+                         "RUST_LOG": os.environ.get("BRIDGE_LOG", "z=info")})
+        self._wait_in_log(name, "ready: zenoh id", 30)
+
+    def kill_bridge(self):
+        """SIGKILL, as a crash: no goodbye on either side."""
+        proc = self.procs.pop("bridge")
+        proc.kill()
+        proc.wait()
+        self.procs["bridge (killed)"] = proc
 
     def _pump(self, proc):
         for line in proc.stdout:
@@ -203,7 +214,7 @@ class Stack:
             except (BrokenPipeError, OSError):
                 pass
         codes = {}
-        for name in ("daemon", "cloud", "robot", "bridge"):
+        for name in ("daemon", "cloud", "robot", "bridge", "bridge (restarted)"):
             proc = self.procs.get(name)
             if proc is None:
                 continue

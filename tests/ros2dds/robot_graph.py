@@ -362,6 +362,7 @@ def main():
                     write_odom(msg)
                     with lock:
                         state["pending_odom"].append(published)
+                        state["last_odom"] = published
                     if args.log_odom:
                         emit("odom", t=published, stamp=[msg.header.stamp.sec, msg.header.stamp.nanosec])
                 next_odom += odom_period
@@ -380,7 +381,8 @@ def main():
             with lock:
                 state["odom_on"] = False
                 state["pending_odom"].clear()
-            emit("odom_stopped", t=time.monotonic())
+                last = state.get("last_odom")
+            emit("odom_stopped", t=time.monotonic(), last_published=last)
         elif command == "report_qos":
             emit("qos", matched=matched_qos() if args.transport == "dds" else None)
         elif command == "reset_latency":  # measure from here on (after start-up)

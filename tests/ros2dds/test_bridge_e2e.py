@@ -96,7 +96,7 @@ def drive_then_lose_odometry(stack, stamped):
         event = stack.next_event(deadline)
         assert event is not None, f"no zero command within 5 s of the odometry stopping\n{stack.diagnosis()}"
         if event["event"] == "odom_stopped":
-            stopped_at = event["t"]
+            stopped_at, last_odom = event["t"], event["last_published"]
         elif event["event"] == "cmd_vel":
             check_command(event, stamped)
             if stopped_at is None or event["t"] < stopped_at:
@@ -104,10 +104,10 @@ def drive_then_lose_odometry(stack, stamped):
             elif is_zero(event["twist"]):
                 zero_at = event["t"]
     assert last_before is not None and not is_zero(last_before["twist"]), last_before
-    delay = zero_at - stopped_at
-    # Not before the watchdog could have fired (the last sample left at most one odometry period, 20 ms,
-    # before the stop), and not later than the timeout, one tick and the slack.
-    assert ODOM_TIMEOUT_S - 0.03 <= delay <= ODOM_TIMEOUT_S + TICK_S + ZERO_SLACK_S, delay
+    # From the last odometry sample published: the daemon received it no earlier, so its watchdog cannot fire
+    # before the timeout (1 ms for clock granularity), and must by the first tick past it (plus the slack).
+    delay = zero_at - last_odom
+    assert ODOM_TIMEOUT_S - 0.001 <= delay <= ODOM_TIMEOUT_S + TICK_S + ZERO_SLACK_S, delay
     # And it stays stopped.
     deadline = time.monotonic() + 0.5
     while (event := stack.next_event(deadline)) is not None:
@@ -138,7 +138,45 @@ def test_daemon_drives_a_dds_robot_through_the_bridge_and_stops_it_when_odometry
     try:
         stack.start()
         delay = drive_then_lose_odometry(stack, options.get("stamped", False))
-        print(f"{scenario}: watchdog zero on DDS {delay * 1000:.0f} ms after the DDS odometry stopped")
+        print(f"{scenario}: watchdog zero on DDS {delay * 1000:.0f} ms after the last DDS odometry sample")
     finally:
         codes = stack.stop()
     assert codes["daemon"] == 0, stack.diagnosis()  # SIGTERM is a clean stop
+
+
+def wait_for_motion(stack, count, timeout_s):
+    """Monotonic arrival time of the first of `count` moving commands on DDS."""
+    first, moving = None, 0
+    deadline = time.monotonic() + timeout_s
+    while moving < count:
+        event = stack.next_event(deadline)
+        assert event is not None, f"{moving} moving commands within {timeout_s} s\n{stack.diagnosis()}"
+        if event["event"] == "cmd_vel":
+            check_command(event, False)
+            if event["twist"][0] > 0.05:
+                first = first if first is not None else event["t"]
+                moving += 1
+    return first
+
+
+def test_control_resumes_on_dds_after_the_bridge_crashes_and_restarts(tmp_path):
+    """The bridge is SIGKILLed mid-run and started again on the same port: the daemon reconnects, the new
+    bridge rediscovers the ROS graph (its ros_discovery_info is transient-local) and commands with motion
+    reach DDS again. While it is away nothing reaches the base, whose own cmd_vel_timeout must stop it."""
+    stack = Stack(tmp_path)
+    try:
+        stack.start()
+        wait_for_motion(stack, 20, 60)
+        stack.kill_bridge()
+        killed = time.monotonic()
+        time.sleep(1.0)
+        while (event := stack.next_event(time.monotonic() + 0.2)) is not None:
+            assert event["event"] != "cmd_vel" or event["t"] < killed + 0.05, event  # nothing without a bridge
+        restarted = time.monotonic()
+        stack.start_bridge("bridge (restarted)")
+        resumed = wait_for_motion(stack, 10, 30) - restarted
+        print(f"bridge restart: motion on DDS again {resumed:.2f} s after the new bridge was started")
+        assert resumed < 10.0, resumed
+    finally:
+        codes = stack.stop()
+    assert codes["daemon"] == 0, stack.diagnosis()
