@@ -6,10 +6,12 @@ Binaries: $ASYNCSHIELD_BRIDGE (default $HOME/.cache/asyncshield/bridge-target/re
 built by scripts/ros2dds-e2e) and $CARGO_TARGET_DIR/debug/asyncshield (default $HOME/.cache/asyncshield/target).
 """
 
+import ctypes
 import json
 import os
 import queue
 import random
+import signal
 import socket
 import subprocess
 import sys
@@ -35,6 +37,11 @@ CYCLONEDDS_LOOPBACK = (
     "<MaxAutoParticipantIndex>32</MaxAutoParticipantIndex><Peers><Peer address=\"localhost\"/></Peers>"
     "</Discovery></Domain></CycloneDDS>"
 )
+
+
+def _die_with_parent():
+    # Linux: SIGKILL each child when the test process dies, so a killed pytest leaves no bridge behind.
+    ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
 
 
 def free_port():
@@ -83,7 +90,7 @@ class Stack:
         self.logs[name] = self.tmp / f"{name}.log"
         proc = subprocess.Popen(argv, stdin=subprocess.PIPE if stdin else subprocess.DEVNULL,
                                 stdout=subprocess.PIPE if stdout_pipe else log, stderr=log, text=True,
-                                env={**os.environ, **(env or {})})
+                                env={**os.environ, **(env or {})}, preexec_fn=_die_with_parent)
         self.procs[name] = proc
         return proc
 
