@@ -1,10 +1,11 @@
 //! Trajectory figures in the style of the paper's Fig. 3, drawn from an [`EpisodeTrace`].
 //!
 //! One panel shows the map with its static obstacles (grey), the dynamic obstacles at the end of the episode
-//! (orange) with their earlier outlines fading and their centre tracks, the VLA's generated intents (thin
-//! grey), the intents the method actually executed when each packet arrived (thin red: stale for Naive,
-//! re-projected for the aligned methods), the executed path (blue), start, goal and, on a collision, where it
-//! happened. [`draw_panel`] draws into any plotters area so a report can tile many episodes.
+//! (orange) with their centre tracks (thin, from a dot where they started), the VLA's generated intents
+//! (thin grey), the intents the method actually executed when each packet arrived (thin red: stale for
+//! Naive, re-projected for the aligned methods), the executed path (blue), start, goal and, on a collision,
+//! where it happened. The caption shrinks to fit the panel and the legend has its own strip under the map,
+//! so neither hides the map. [`draw_panel`] draws into any plotters area so a report can tile many episodes.
 
 use std::path::Path;
 
@@ -39,8 +40,12 @@ const DYNAMIC_FILL: RGBColor = RGBColor(245, 160, 60);
 const PATH_BLUE: RGBColor = RGBColor(30, 90, 200);
 const INTENT_RED: RGBColor = RGBColor(215, 40, 40);
 const GENERATED_GREY: RGBColor = RGBColor(110, 110, 110);
-/// Seconds between the faded outlines of a dynamic obstacle.
-const GHOST_PERIOD_S: f64 = 2.0;
+/// Height of one row of the legend strip under the map, pixels.
+const LEGEND_ROW_PX: i32 = 18;
+/// Left margin of the legend strip, pixels (aligned with the map's y axis).
+const LEGEND_LEFT_PX: i32 = 46;
+/// The caption's largest font size; smaller when the caption would not fit the panel.
+const CAPTION_MAX_PT: f64 = 18.0;
 
 /// Writes the figure of one episode to `path` (`.png` or `.svg`).
 ///
@@ -124,8 +129,16 @@ pub fn draw_panel<DB: DrawingBackend>(
         trace.method,
         outcome_label(trace)
     );
-    let mut chart = ChartBuilder::on(area)
-        .caption(caption, ("sans-serif", 18))
+    let (width_px, height_px) = area.dim_in_pixel();
+    // Sans-serif glyphs average about 0.55 em: shrink the font until the caption fits the panel.
+    let caption_pt =
+        CAPTION_MAX_PT.min(f64::from(width_px) / (0.55 * caption.chars().count() as f64));
+    let collided = trace.summary.outcome == Outcome::Collision;
+    let legend = legend_layout(collided, width_px);
+    let legend_px = legend.last().map_or(0, |e| e.y_px + LEGEND_ROW_PX / 2) as u32;
+    let (map_area, legend_area) = area.split_vertically(height_px.saturating_sub(legend_px));
+    let mut chart = ChartBuilder::on(&map_area)
+        .caption(caption, ("sans-serif", caption_pt))
         .margin(12)
         .x_label_area_size(28)
         .y_label_area_size(34)
@@ -137,29 +150,34 @@ pub fn draw_panel<DB: DrawingBackend>(
         .y_desc("y (m)")
         .draw()?;
 
-    // Static obstacles, then the dynamic ones: faded outlines every few seconds, their tracks, final pose.
+    // Static obstacles, then the dynamic ones: their tracks from a dot at the start, their final pose.
     for obstacle in trace.obstacles.iter().filter(|o| !o.dynamic) {
         for outline in outlines(&obstacle.parts, &obstacle.pose) {
             chart.draw_series(std::iter::once(Polygon::new(outline, STATIC_FILL.filled())))?;
         }
     }
     let dynamic: Vec<_> = trace.obstacles.iter().filter(|o| o.dynamic).collect();
-    let ghost_every = ((GHOST_PERIOD_S / trace.control_period_s).round() as usize).max(1);
     for (k, obstacle) in dynamic.iter().enumerate() {
-        let poses: Vec<PoseRecord> = trace.steps.iter().map(|s| s.dynamic_obstacles[k]).collect();
-        for pose in poses.iter().step_by(ghost_every) {
-            for outline in outlines(&obstacle.parts, pose) {
-                chart.draw_series(std::iter::once(Polygon::new(
-                    outline,
-                    DYNAMIC_FILL.mix(0.18).filled(),
-                )))?;
-            }
+        let track: Vec<(f64, f64)> = trace
+            .steps
+            .iter()
+            .map(|s| (s.dynamic_obstacles[k].x_m, s.dynamic_obstacles[k].y_m))
+            .collect();
+        if let Some(&first) = track.first() {
+            chart.draw_series(std::iter::once(Circle::new(
+                first,
+                3,
+                DYNAMIC_FILL.mix(0.8).filled(),
+            )))?;
         }
         chart.draw_series(std::iter::once(PathElement::new(
-            poses.iter().map(|p| (p.x_m, p.y_m)).collect::<Vec<_>>(),
-            DYNAMIC_FILL.stroke_width(2),
+            track,
+            DYNAMIC_FILL.mix(0.8).stroke_width(1),
         )))?;
-        let last = poses.last().copied().unwrap_or(obstacle.pose);
+        let last = trace
+            .steps
+            .last()
+            .map_or(obstacle.pose, |s| s.dynamic_obstacles[k]);
         for outline in outlines(&obstacle.parts, &last) {
             chart.draw_series(std::iter::once(Polygon::new(
                 outline,
@@ -181,19 +199,12 @@ pub fn draw_panel<DB: DrawingBackend>(
             .iter()
             .any(|e| matches!(e, PacketEvent::Arrived { .. }))
     });
-    let mut labelled = false;
     for step in arrivals {
         let line: Vec<(f64, f64)> = step.executed_intent.iter().map(|p| (p[0], p[1])).collect();
-        let series = chart.draw_series(std::iter::once(PathElement::new(
+        chart.draw_series(std::iter::once(PathElement::new(
             line,
             INTENT_RED.mix(0.7).stroke_width(1),
         )))?;
-        if !labelled {
-            series
-                .label("executed intent at arrival")
-                .legend(|(x, y)| PathElement::new([(x, y), (x + 18, y)], INTENT_RED));
-            labelled = true;
-        }
     }
 
     // Executed path, start, goal, collision.
@@ -206,62 +217,108 @@ pub fn draw_panel<DB: DrawingBackend>(
             trace.final_pose.y_m,
         )))
         .collect();
-    chart
-        .draw_series(std::iter::once(PathElement::new(
-            path,
-            PATH_BLUE.stroke_width(3),
-        )))?
-        .label("executed path")
-        .legend(|(x, y)| PathElement::new([(x, y), (x + 18, y)], PATH_BLUE.stroke_width(3)));
-    chart
-        .draw_series(std::iter::once(PathElement::new(
-            Vec::<(f64, f64)>::new(),
-            GENERATED_GREY,
-        )))?
-        .label("generated intent (VLA at t_a)")
-        .legend(|(x, y)| PathElement::new([(x, y), (x + 18, y)], GENERATED_GREY));
+    chart.draw_series(std::iter::once(PathElement::new(
+        path,
+        PATH_BLUE.stroke_width(3),
+    )))?;
     chart.draw_series(std::iter::once(Polygon::new(
         circle_points(trace.goal[0], trace.goal[1], trace.goal_radius_m),
         GREEN.mix(0.3).filled(),
     )))?;
-    chart
-        .draw_series(std::iter::once(Cross::new(
-            (trace.goal[0], trace.goal[1]),
-            7,
-            GREEN.stroke_width(3),
-        )))?
-        .label("goal")
-        .legend(|(x, y)| Cross::new((x + 9, y), 5, GREEN.stroke_width(2)));
-    chart
-        .draw_series(std::iter::once(Circle::new(
-            (trace.start.x_m, trace.start.y_m),
-            6,
-            PATH_BLUE.filled(),
-        )))?
-        .label("start")
-        .legend(|(x, y)| Circle::new((x + 9, y), 5, PATH_BLUE.filled()));
-    if trace.summary.outcome == Outcome::Collision {
+    chart.draw_series(std::iter::once(Cross::new(
+        (trace.goal[0], trace.goal[1]),
+        7,
+        GREEN.stroke_width(3),
+    )))?;
+    chart.draw_series(std::iter::once(Circle::new(
+        (trace.start.x_m, trace.start.y_m),
+        6,
+        PATH_BLUE.filled(),
+    )))?;
+    if collided {
         let (x, y) = (trace.final_pose.x_m, trace.final_pose.y_m);
         chart.draw_series(std::iter::once(Polygon::new(
             circle_points(x, y, trace.robot_radius_m),
             RED.mix(0.5).filled(),
         )))?;
-        chart
-            .draw_series(std::iter::once(Cross::new(
-                (x, y),
-                9,
-                BLACK.stroke_width(3),
-            )))?
-            .label("collision")
-            .legend(|(x, y)| Cross::new((x + 9, y), 5, BLACK.stroke_width(2)));
+        chart.draw_series(std::iter::once(Cross::new(
+            (x, y),
+            9,
+            BLACK.stroke_width(3),
+        )))?;
     }
-    chart
-        .configure_series_labels()
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK.mix(0.4))
-        .position(SeriesLabelPosition::UpperLeft)
-        .label_font(("sans-serif", 13))
-        .draw()?;
+    draw_legend(&legend_area, &legend)
+}
+
+/// A legend entry's sample glyph.
+#[derive(Clone, Copy)]
+enum Glyph {
+    Line(RGBColor, u32),
+    Cross(RGBColor),
+    Dot(RGBColor),
+}
+
+/// One legend entry and where its glyph goes in the strip.
+struct LegendEntry {
+    glyph: Glyph,
+    label: &'static str,
+    x_px: i32,
+    y_px: i32,
+}
+
+/// The legend's entries, wrapped into rows of `width_px`.
+fn legend_layout(collided: bool, width_px: u32) -> Vec<LegendEntry> {
+    let mut entries = vec![
+        (Glyph::Line(PATH_BLUE, 3), "executed path"),
+        (Glyph::Line(INTENT_RED, 1), "executed intent at arrival"),
+        (
+            Glyph::Line(GENERATED_GREY, 1),
+            "generated intent (VLA at t_a)",
+        ),
+        (Glyph::Dot(PATH_BLUE), "start"),
+        (Glyph::Cross(GREEN), "goal"),
+        (Glyph::Line(DYNAMIC_FILL, 2), "moving obstacle, its track"),
+    ];
+    if collided {
+        entries.push((Glyph::Cross(BLACK), "collision"));
+    }
+    let (mut x, mut y) = (LEGEND_LEFT_PX, 10);
+    let mut placed = Vec::with_capacity(entries.len());
+    for (glyph, label) in entries {
+        // Glyph (18 px), gap, label at about 6.5 px per character at 12 pt, then a gap to the next entry.
+        let entry_px = 26 + (label.chars().count() as i32 * 13) / 2 + 14;
+        if x + entry_px > width_px as i32 && x > LEGEND_LEFT_PX {
+            (x, y) = (LEGEND_LEFT_PX, y + LEGEND_ROW_PX);
+        }
+        placed.push(LegendEntry {
+            glyph,
+            label,
+            x_px: x,
+            y_px: y,
+        });
+        x += entry_px;
+    }
+    placed
+}
+
+/// Draws the legend laid out by [`legend_layout`] into its strip under the map.
+fn draw_legend<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    legend: &[LegendEntry],
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    let font = ("sans-serif", 12).into_font();
+    for e in legend {
+        let (x, y) = (e.x_px, e.y_px);
+        match e.glyph {
+            Glyph::Line(color, width) => area.draw(&PathElement::new(
+                [(x, y), (x + 18, y)],
+                color.stroke_width(width),
+            ))?,
+            Glyph::Cross(color) => area.draw(&Cross::new((x + 9, y), 5, color.stroke_width(2)))?,
+            Glyph::Dot(color) => area.draw(&Circle::new((x + 9, y), 5, color.filled()))?,
+        }
+        area.draw(&Text::new(e.label, (x + 24, y - 7), font.clone()))?;
+    }
     Ok(())
 }
 
