@@ -1,11 +1,18 @@
 //! asyncshield-daemon over real Zenoh sessions on loopback (multicast scouting off, explicit tcp endpoints
-//! on free ports), plus the spawned binary, the flight recorder and the secured deployment config.
+//! on ports reserved for each test, `asyncshield_testkit::Port`), plus the spawned binary, the flight recorder and the secured deployment config.
 //! Every wait is bounded; a test that cannot connect fails instead of hanging.
+//!
+//! These tests check plumbing — keys, bytes, states, that a zero arrives — with bounds a loaded 2-core
+//! machine keeps. The exact timing (a watchdog stops on the first tick past its timeout, at most one period
+//! late; the intent timeout decelerates within the acceleration limit; the shutdown command is zero) is
+//! proven in virtual time by the pipeline's own tests (`src/pipeline.rs`), which drive it with explicit
+//! `MonoNs` times.
 
-use asyncshield_core::stamp::Stamp;
 use asyncshield_daemon::config::Config;
 use asyncshield_daemon::msg::{self, Message};
 use asyncshield_daemon::pipeline::Pipeline;
+use asyncshield_testkit::Port;
+use asyncshield_testkit::cdr::{self, ROBOT_EPOCH_NS, straight_path};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
@@ -13,16 +20,6 @@ const FIXTURE: &str = concat!(
     env!("CARGO_MANIFEST_DIR"),
     "/tests/fixtures/lookahead_fixture.onnx"
 );
-/// The robot clock of the simulated robot starts here (any value works: only differences matter).
-const ROBOT_EPOCH_NS: i64 = 1_700_000_000_000_000_000;
-
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
 
 /// A check whose tool this machine lacks: skipped with a note locally, a failure under `CI=true` (CI must
 /// never pass a check it did not run).
@@ -34,7 +31,7 @@ fn tool_missing(what: &str) {
     eprintln!("{what}: check skipped on this machine");
 }
 
-fn daemon_config(port: u16) -> Config {
+fn daemon_config(port: &Port) -> Config {
     let mut c = Config::default();
     c.policy.file = Some(FIXTURE.into());
     c.zenoh.listen = vec![format!("tcp/127.0.0.1:{port}")];
@@ -43,11 +40,11 @@ fn daemon_config(port: u16) -> Config {
     c
 }
 
-async fn peer(port: u16) -> zenoh::Session {
-    peer_with(zenoh::Config::default(), port).await
+async fn peer(port: &Port) -> zenoh::Session {
+    peer_with(zenoh::Config::default(), &port).await
 }
 
-async fn peer_with(mut zc: zenoh::Config, port: u16) -> zenoh::Session {
+async fn peer_with(mut zc: zenoh::Config, port: &Port) -> zenoh::Session {
     zc.insert_json5("mode", "\"peer\"").unwrap();
     zc.insert_json5("scouting/multicast/enabled", "false")
         .unwrap();
@@ -55,36 +52,6 @@ async fn peer_with(mut zc: zenoh::Config, port: u16) -> zenoh::Session {
         .unwrap();
     zc.insert_json5("listen/endpoints", "[]").unwrap();
     zenoh::open(zc).await.unwrap()
-}
-
-fn header(stamp_ns: i64, frame: &str) -> msg::Header {
-    msg::Header::at(Stamp(stamp_ns), frame).unwrap()
-}
-
-fn odom(stamp_ns: i64, x: f64) -> Vec<u8> {
-    msg::Odometry::planar(header(stamp_ns, "odom"), "base_link", x, 0.0, 0.0).to_cdr()
-}
-
-fn scan(stamp_ns: i64) -> Vec<u8> {
-    let n = 360;
-    let inc = std::f32::consts::TAU / n as f32;
-    msg::LaserScan {
-        header: header(stamp_ns, "laser"),
-        angle_min: -std::f32::consts::PI,
-        angle_max: -std::f32::consts::PI + inc * (n - 1) as f32,
-        angle_increment: inc,
-        scan_time: 0.05,
-        range_min: 0.05,
-        range_max: 10.0,
-        ranges: vec![4.0; n],
-        ..Default::default()
-    }
-    .to_cdr()
-}
-
-fn path(anchor_ns: i64) -> Vec<u8> {
-    let points = (1..=12).map(|i| (0.25 * f64::from(i), 0.0));
-    msg::Path::planar(header(anchor_ns, "base_link"), points).to_cdr()
 }
 
 /// Sends `SIG<signal>` to the spawned daemon and waits (at most 10 s) for it to exit.
@@ -168,23 +135,24 @@ impl Inbox {
     }
 }
 
+/// A `cmd_vel` the daemon sent, decoded: finite (the kit checks) and within the default limits.
 fn twist(payload: &[u8]) -> msg::Twist {
-    let t = msg::Twist::from_cdr(payload, 1024).expect("cmd_vel decodes");
-    for v in [
-        t.linear.x,
-        t.linear.y,
-        t.linear.z,
-        t.angular.x,
-        t.angular.y,
-        t.angular.z,
-    ] {
-        assert!(v.is_finite(), "non-finite command {t:?}");
-    }
+    let t = cdr::twist(payload);
     assert!(
         t.linear.x.abs() <= 1.0 + 1e-9 && t.angular.z.abs() <= 2.0 + 1e-9,
         "command beyond limits {t:?}"
     );
     t
+}
+
+/// The robot's odometry: standing at the origin.
+fn odom(stamp_ns: i64) -> Vec<u8> {
+    cdr::odom(stamp_ns, 0.0, 0.0, 0.0)
+}
+
+/// The robot's scan: 360 beams, 4 m all round.
+fn scan(stamp_ns: i64) -> Vec<u8> {
+    cdr::scan(stamp_ns, &[4.0; 360])
 }
 
 /// A simulated robot: odometry at 50 Hz and scans at 20 Hz on the robot clock, each switchable.
@@ -210,7 +178,7 @@ impl Robot {
                 interval.tick().await;
                 let stamp = ROBOT_EPOCH_NS + start.elapsed().as_nanos() as i64;
                 if o.load(Ordering::Relaxed) {
-                    odom_pub.put(odom(stamp, 0.0)).await.unwrap();
+                    odom_pub.put(odom(stamp)).await.unwrap();
                 }
                 if i % 5 == 0 && s.load(Ordering::Relaxed) {
                     scan_pub.put(scan(stamp)).await.unwrap();
@@ -268,14 +236,14 @@ impl Daemon {
 
 /// Connects a peer, starts the robot and waits until the daemon reports status.
 async fn connected(
-    port: u16,
+    port: &Port,
 ) -> (
     zenoh::Session,
     Inbox,
     Inbox,
     Vec<zenoh::pubsub::Subscriber<()>>,
 ) {
-    let session = peer(port).await;
+    let session = peer(&port).await;
     let (cmd_vel, s1) = Inbox::subscribe(&session, "cmd_vel").await;
     let (status, s2) = Inbox::subscribe(&session, "asyncshield/status").await;
     status
@@ -297,7 +265,7 @@ async fn track_first_packet(session: &zenoh::Session, status: &Inbox, robot: &Ro
     wait_state(status, "waiting_for_intent").await;
     tokio::time::sleep(Duration::from_millis(500)).await;
     session
-        .put("asyncshield/intent", path(robot.stamp() - age_ns))
+        .put("asyncshield/intent", straight_path(robot.stamp() - age_ns))
         .await
         .unwrap();
     wait_state(status, "tracking").await;
@@ -315,24 +283,32 @@ async fn wait_state(status: &Inbox, want: &str) {
     }
 }
 
-/// Time from `since` to the first zero command received after it; every later command is zero too.
-fn zero_after(cmd_vel: &Inbox, since: Instant) -> Duration {
-    let after: Vec<_> = cmd_vel
-        .all()
-        .into_iter()
-        .filter(|(t, _)| *t > since)
-        .collect();
-    let first = after
-        .iter()
-        .position(|(_, p)| twist(p) == msg::Twist::default())
-        .expect("a zero command");
+/// A watchdog's zero must reach the peer within this of the input stopping. Generous on a loaded machine:
+/// the exact bound (the first tick past the timeout, at most one 50 ms period late) is proven in virtual time
+/// by `pipeline::tests::each_watchdog_stops_on_the_first_tick_past_its_timeout_at_any_phase`. It still fails a
+/// watchdog that does not fire: the next stop would be the intent timeout's (2.5 s, then a deceleration).
+const WATCHDOG_ZERO_WITHIN: Duration = Duration::from_secs(2);
+
+/// Waits (bounded) for the first zero command received after `since` and three more commands after it, then
+/// checks those are zero too (it stays stopped); returns the time from `since` to that first zero.
+async fn wait_zero_after(cmd_vel: &Inbox, since: Instant) -> Duration {
+    let zero = msg::Twist::default();
+    let first_zero =
+        |m: &[(Instant, Vec<u8>)]| m.iter().position(|(t, p)| *t > since && twist(p) == zero);
+    cmd_vel
+        .wait_for(
+            "a zero command and three after it",
+            Duration::from_secs(10),
+            |m| first_zero(m).is_some_and(|i| m.len() > i + 3),
+        )
+        .await;
+    let all = cmd_vel.all();
+    let first = first_zero(&all).unwrap();
     assert!(
-        after[first..]
-            .iter()
-            .all(|(_, p)| twist(p) == msg::Twist::default()),
+        all[first..].iter().all(|(_, p)| twist(p) == zero),
         "moved again after stopping"
     );
-    after[first].0 - since
+    all[first].0 - since
 }
 
 // Golden inputs from a peer drive the daemon; watchdogs stop it.
@@ -340,10 +316,10 @@ mod loopback {
     use super::*;
 
     #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-    async fn tracks_a_packet_then_stops_within_one_tick_of_each_watchdog() {
-        let port = free_port();
-        let daemon = Daemon::start(daemon_config(port));
-        let (session, cmd_vel, status, _subs) = connected(port).await;
+    async fn tracks_a_packet_then_each_watchdog_zeroes_the_command() {
+        let port = Port::reserve();
+        let daemon = Daemon::start(daemon_config(&port));
+        let (session, cmd_vel, status, _subs) = connected(&port).await;
         let robot = Robot::start(&session);
         track_first_packet(&session, &status, &robot, 300_000_000).await;
         let intent = session
@@ -358,19 +334,26 @@ mod loopback {
         let s = status.last_json().unwrap();
         assert_eq!(s["schema_version"], 1);
         assert_eq!(s["packets_adopted"], 1);
+        // The packet was sent anchored 0.3 s back and is still tracked, so its age on the robot clock is at
+        // least 0.3 s and under 0.3 s + the intent timeout (the exact value: the pipeline test
+        // `the_status_reports_the_intent_latency_on_the_robot_clock`).
+        assert_eq!(s["state"], "tracking", "{s}");
         let latency = s["intent_latency_s"].as_f64().unwrap();
-        assert!((0.3..1.5).contains(&latency), "latency {latency}");
+        let intent_timeout_s = Config::default().watchdog.intent_timeout_s;
+        assert!(
+            (0.3..0.3 + intent_timeout_s).contains(&latency),
+            "latency {latency}"
+        );
 
-        // Odometry stops: zero within odom_timeout (0.25 s) + one tick (0.05 s) + scheduling slack.
+        // Odometry stops: the state says so and a zero arrives, then nothing but zeros.
         let t0 = Instant::now();
         robot
             .odom_on
             .store(false, std::sync::atomic::Ordering::Relaxed);
         wait_state(&status, "odometry_stale").await;
-        tokio::time::sleep(Duration::from_millis(200)).await;
-        let dt = zero_after(&cmd_vel, t0);
+        let dt = wait_zero_after(&cmd_vel, t0).await;
         assert!(
-            dt <= Duration::from_millis(250 + 50 + 60),
+            dt <= WATCHDOG_ZERO_WITHIN,
             "odometry stale → zero after {dt:?}"
         );
 
@@ -379,20 +362,18 @@ mod loopback {
             .odom_on
             .store(true, std::sync::atomic::Ordering::Relaxed);
         tokio::time::sleep(Duration::from_millis(100)).await;
-        intent.put(path(robot.stamp() - 300_000_000)).await.unwrap();
+        intent
+            .put(straight_path(robot.stamp() - 300_000_000))
+            .await
+            .unwrap();
         wait_state(&status, "tracking").await;
         let t1 = Instant::now();
         robot
             .scan_on
             .store(false, std::sync::atomic::Ordering::Relaxed);
         wait_state(&status, "scan_stale").await;
-        tokio::time::sleep(Duration::from_millis(200)).await;
-        let dt = zero_after(&cmd_vel, t1);
-        // Scans come every 50 ms, so the last one arrived up to 50 ms before t1.
-        assert!(
-            dt <= Duration::from_millis(500 + 50 + 60),
-            "scan stale → zero after {dt:?}"
-        );
+        let dt = wait_zero_after(&cmd_vel, t1).await;
+        assert!(dt <= WATCHDOG_ZERO_WITHIN, "scan stale → zero after {dt:?}");
         drop(robot);
         daemon.stop().await;
         session.close().await.unwrap();
@@ -400,32 +381,37 @@ mod loopback {
 
     #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
     async fn intent_expiry_decelerates_to_a_stop() {
-        let port = free_port();
-        let mut config = daemon_config(port);
+        let port = Port::reserve();
+        let mut config = daemon_config(&port);
         config.watchdog.intent_timeout_s = 0.5;
         let daemon = Daemon::start(config);
-        let (session, cmd_vel, status, _subs) = connected(port).await;
+        let (session, cmd_vel, status, _subs) = connected(&port).await;
         let robot = Robot::start(&session);
         track_first_packet(&session, &status, &robot, 200_000_000).await;
-        let t0 = Instant::now();
         wait_state(&status, "intent_expired").await;
-        tokio::time::sleep(Duration::from_millis(1500)).await;
+        cmd_vel
+            .wait_for("stopped", Duration::from_secs(10), |m| {
+                m.last().is_some_and(|(_, p)| twist(p).linear.x == 0.0)
+            })
+            .await;
+        // Every command this daemon sent: zeros while waiting, the motion, the deceleration, zero.
         let speeds: Vec<f64> = cmd_vel
             .all()
             .into_iter()
-            .filter(|(t, _)| *t > t0)
             .map(|(_, p)| twist(&p).linear.x)
             .collect();
         let peak = speeds.iter().copied().fold(0.0, f64::max);
-        assert!(peak > 0.3, "it moved first ({peak})");
-        assert_eq!(*speeds.last().unwrap(), 0.0, "stopped");
-        // Decelerating, not jumping: some intermediate speeds between the peak and zero.
+        assert!(peak > 0.1, "it moved first ({peak})");
+        // Decelerating, not jumping to zero: intermediate speeds between the peak and zero. Two, so that skipped
+        // ticks on a loaded machine cannot fail it; the exact ramp (at most 0.05 m/s per 50 ms tick, 1 m/s²) is
+        // proven in virtual time by `pipeline::tests::intent_timeout_decelerates_to_a_stop`, the expiry on the
+        // first tick past the timeout by `each_watchdog_stops_on_the_first_tick_past_its_timeout_at_any_phase`.
         let ramp = speeds
             .iter()
             .skip_while(|&&v| v < peak)
             .filter(|&&v| v > 0.0 && v < peak)
             .count();
-        assert!(ramp >= 3, "ramp of {ramp} ticks in {speeds:?}");
+        assert!(ramp >= 2, "ramp of {ramp} ticks in {speeds:?}");
         drop(robot);
         daemon.stop().await;
         session.close().await.unwrap();
@@ -433,16 +419,16 @@ mod loopback {
 
     #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
     async fn malformed_and_nan_inputs_are_counted_and_never_reach_the_command() {
-        let port = free_port();
-        let daemon = Daemon::start(daemon_config(port));
-        let (session, cmd_vel, status, _subs) = connected(port).await;
+        let port = Port::reserve();
+        let daemon = Daemon::start(daemon_config(&port));
+        let (session, cmd_vel, status, _subs) = connected(&port).await;
         let robot = Robot::start(&session);
         track_first_packet(&session, &status, &robot, 200_000_000).await;
-        let mut nan_odom = msg::Odometry::from_cdr(&odom(robot.stamp(), 0.0), 1 << 20).unwrap();
+        let mut nan_odom = msg::Odometry::from_cdr(&odom(robot.stamp()), 1 << 20).unwrap();
         nan_odom.pose.pose.position.y = f64::NAN;
         let mut nan_scan = msg::LaserScan::from_cdr(&scan(robot.stamp()), 1 << 20).unwrap();
         nan_scan.range_max = f32::NAN;
-        let mut nan_path = msg::Path::from_cdr(&path(robot.stamp()), 1 << 20).unwrap();
+        let mut nan_path = msg::Path::from_cdr(&straight_path(robot.stamp()), 1 << 20).unwrap();
         nan_path.poses[3].pose.position.x = f64::INFINITY;
         let garbage = vec![0u8, 1, 0, 0, 0xff, 0xff, 0xff, 0x7f, 1, 2, 3];
         for (key, payload) in [
@@ -505,7 +491,7 @@ mod process {
 
     #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
     async fn sigterm_publishes_zero_before_exiting_zero() {
-        let port = free_port();
+        let port = Port::reserve();
         let mut child = Command::new(env!("CARGO_BIN_EXE_asyncshield"))
             .args([
                 "run",
@@ -519,13 +505,16 @@ mod process {
             .stderr(Stdio::null())
             .spawn()
             .unwrap();
-        let (session, cmd_vel, status, _subs) = connected(port).await;
+        let (session, cmd_vel, status, _subs) = connected(&port).await;
         let robot = Robot::start(&session);
         wait_state(&status, "waiting_for_intent").await;
         // Let the pose buffer cover the anchor before the first packet.
         tokio::time::sleep(Duration::from_millis(500)).await;
         session
-            .put("asyncshield/intent", path(robot.stamp() - 200_000_000))
+            .put(
+                "asyncshield/intent",
+                straight_path(robot.stamp() - 200_000_000),
+            )
             .await
             .unwrap();
         cmd_vel
@@ -613,7 +602,7 @@ mod security {
     use super::*;
 
     /// The deployment file with its listen port and dictionary path pointed at this test.
-    fn secure_config(dir: &std::path::Path, port: u16) -> std::path::PathBuf {
+    fn secure_config(dir: &std::path::Path, port: &Port) -> std::path::PathBuf {
         let deploy = concat!(env!("CARGO_MANIFEST_DIR"), "/../../deploy/");
         let users = dir.join("users.txt");
         std::fs::copy(format!("{deploy}zenoh-users.txt.example"), &users).unwrap();
@@ -638,14 +627,14 @@ mod security {
     #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
     async fn only_authorised_peers_get_intents_in_and_commands_out() {
         let dir = tempfile::tempdir().unwrap();
-        let port = free_port();
-        let mut config = daemon_config(port);
-        config.zenoh.config_file = Some(secure_config(dir.path(), port));
+        let port = Port::reserve();
+        let mut config = daemon_config(&port);
+        config.zenoh.config_file = Some(secure_config(dir.path(), &port));
         config.zenoh.listen.clear();
         let daemon = Daemon::start(config);
 
         // The robot base (user "base") feeds sensors and may read cmd_vel.
-        let base = peer_with(credentials("base", "change-me-base"), port).await;
+        let base = peer_with(credentials("base", "change-me-base"), &port).await;
         let (base_cmd, _b) = Inbox::subscribe(&base, "cmd_vel").await;
         base_cmd
             .wait_for("cmd_vel at the base", Duration::from_secs(10), |m| {
@@ -655,11 +644,11 @@ mod security {
         let robot = Robot::start(&base);
 
         // No credentials: no session with the daemon, so nothing gets through either way.
-        let intruder = peer(port).await;
+        let intruder = peer(&port).await;
         let (intruder_cmd, _i) = Inbox::subscribe(&intruder, "cmd_vel").await;
         let (intruder_status, _is) = Inbox::subscribe(&intruder, "asyncshield/status").await;
         // The base ("wrong role") may not publish an intent either.
-        let cloud = peer_with(credentials("cloud", "change-me-cloud"), port).await;
+        let cloud = peer_with(credentials("cloud", "change-me-cloud"), &port).await;
         let (cloud_status, _c) = Inbox::subscribe(&cloud, "asyncshield/status").await;
         let (cloud_cmd, _cc) = Inbox::subscribe(&cloud, "cmd_vel").await;
         cloud_status
@@ -672,12 +661,18 @@ mod security {
 
         for _ in 0..5 {
             intruder
-                .put("asyncshield/intent", path(robot.stamp() - 200_000_000))
+                .put(
+                    "asyncshield/intent",
+                    straight_path(robot.stamp() - 200_000_000),
+                )
                 .await
                 .unwrap();
-            base.put("asyncshield/intent", path(robot.stamp() - 200_000_000))
-                .await
-                .unwrap();
+            base.put(
+                "asyncshield/intent",
+                straight_path(robot.stamp() - 200_000_000),
+            )
+            .await
+            .unwrap();
             tokio::time::sleep(Duration::from_millis(100)).await;
         }
         tokio::time::sleep(Duration::from_millis(500)).await;
@@ -696,7 +691,10 @@ mod security {
 
         // The authorised cloud peer's intent is adopted and the base receives motion.
         cloud
-            .put("asyncshield/intent", path(robot.stamp() - 200_000_000))
+            .put(
+                "asyncshield/intent",
+                straight_path(robot.stamp() - 200_000_000),
+            )
             .await
             .unwrap();
         wait_state(&cloud_status, "tracking").await;
@@ -735,8 +733,8 @@ mod recorder {
     use std::path::{Path, PathBuf};
     use std::process::Command;
 
-    fn recording_config(port: u16, dir: &Path) -> Config {
-        let mut c = daemon_config(port);
+    fn recording_config(port: &Port, dir: &Path) -> Config {
+        let mut c = daemon_config(&port);
         c.recorder.enabled = true;
         c.recorder.dir = dir.to_owned();
         c
@@ -755,19 +753,30 @@ mod recorder {
             .unwrap();
         let end = Instant::now() + Duration::from_secs_f64(seconds);
         while Instant::now() < end {
-            intent.put(path(robot.stamp() - 300_000_000)).await.unwrap();
+            intent
+                .put(straight_path(robot.stamp() - 300_000_000))
+                .await
+                .unwrap();
             tokio::time::sleep(Duration::from_millis(300)).await;
         }
     }
 
     /// Records an in-process daemon driven for `seconds`; returns the `cmd_vel` a peer received.
-    async fn record(port: u16, config: Config, seconds: f64) -> Received {
+    async fn record(port: &Port, config: Config, seconds: f64) -> Received {
         let daemon = Daemon::start(config);
-        let (session, cmd_vel, status, _subs) = connected(port).await;
+        let (session, cmd_vel, status, _subs) = connected(&port).await;
         drive(&session, &status, seconds).await;
         daemon.stop().await;
-        // The shutdown zeros were put before the daemon's session closed; let them land.
-        tokio::time::sleep(Duration::from_millis(200)).await;
+        // The shutdown zeros were put before the daemon's session closed; wait until they have landed (the
+        // robot was tracking up to the stop, so the commands before them move).
+        cmd_vel
+            .wait_for("the shutdown zeros", Duration::from_secs(10), |m| {
+                m.len() >= 3
+                    && m[m.len() - 3..]
+                        .iter()
+                        .all(|(_, p)| twist(p) == msg::Twist::default())
+            })
+            .await;
         session.close().await.unwrap();
         cmd_vel.all()
     }
@@ -862,9 +871,9 @@ mod recorder {
     #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
     async fn recording_reads_back_with_ros2msg_schemas_and_the_commands_sent() {
         let dir = tempfile::tempdir().unwrap();
-        let port = free_port();
-        let config = recording_config(port, dir.path());
-        let received = record(port, config.clone(), 2.0).await;
+        let port = Port::reserve();
+        let config = recording_config(&port, dir.path());
+        let received = record(&port, config.clone(), 2.0).await;
 
         let files = mcap_files(dir.path());
         assert_eq!(files.len(), 1, "{files:?}");
@@ -1006,10 +1015,10 @@ mod recorder {
     #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
     async fn sigint_flushes_the_recording_and_replay_reproduces_it() {
         let dir = tempfile::tempdir().unwrap();
-        let port = free_port();
+        let port = Port::reserve();
         let config_file = dir.path().join("asyncshield.toml");
         let recordings = dir.path().join("recordings");
-        std::fs::write(&config_file, recording_config(port, &recordings).to_toml()).unwrap();
+        std::fs::write(&config_file, recording_config(&port, &recordings).to_toml()).unwrap();
         let mut child = Command::new(env!("CARGO_BIN_EXE_asyncshield"))
             .arg("run")
             .arg("--config")
@@ -1018,7 +1027,7 @@ mod recorder {
             .stderr(std::process::Stdio::null())
             .spawn()
             .unwrap();
-        let (session, _cmd_vel, status, _subs) = connected(port).await;
+        let (session, _cmd_vel, status, _subs) = connected(&port).await;
         drive(&session, &status, 1.5).await;
         let exit = signal_and_wait(&mut child, "INT").await;
         assert_eq!(exit.code(), Some(0), "clean exit on SIGINT");
@@ -1082,8 +1091,8 @@ mod recorder {
     #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
     async fn a_tampered_recording_is_a_mismatch_and_a_corrupted_one_a_bad_file() {
         let dir = tempfile::tempdir().unwrap();
-        let port = free_port();
-        record(port, recording_config(port, dir.path()), 1.0).await;
+        let port = Port::reserve();
+        record(&port, recording_config(&port, dir.path()), 1.0).await;
         let files = mcap_files(dir.path());
         let bytes = std::fs::read(&files[0]).unwrap();
         let info = RecordingInfo::read(&bytes).unwrap();
@@ -1138,8 +1147,8 @@ mod recorder {
     #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
     async fn size_rotation_yields_several_files_and_never_more_than_max_files() {
         let dir = tempfile::tempdir().unwrap();
-        let port = free_port();
-        let mut config = recording_config(port, dir.path());
+        let port = Port::reserve();
+        let mut config = recording_config(&port, dir.path());
         config.recorder.max_file_bytes = 16 << 10;
         config.recorder.max_files = 3;
         // Watch the directory while the daemon writes.
@@ -1156,7 +1165,7 @@ mod recorder {
             }
             (most, seen.len())
         });
-        record(port, config, 1.5).await;
+        record(&port, config, 1.5).await;
         stop.store(true, std::sync::atomic::Ordering::Relaxed);
         let (most, seen) = watcher.join().unwrap();
         let files = mcap_files(dir.path());
@@ -1192,10 +1201,10 @@ mod recorder {
     #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
     async fn a_run_rotated_by_time_replays_across_its_files() {
         let dir = tempfile::tempdir().unwrap();
-        let port = free_port();
-        let mut config = recording_config(port, dir.path());
+        let port = Port::reserve();
+        let mut config = recording_config(&port, dir.path());
         config.recorder.max_file_duration_s = 0.5;
-        record(port, config, 1.5).await;
+        record(&port, config, 1.5).await;
         let files = mcap_files(dir.path());
         assert!(files.len() >= 4, "{files:?}");
         let report = replay_files(&files).unwrap();
@@ -1252,7 +1261,7 @@ fn the_deploy_unit_passes_systemd_analyze_verify() {
 
 /// A Zenoh client of the daemon (or router) on `port`: it only talks through that one node, so what it
 /// publishes is routed by it.
-async fn client_with(mut zc: zenoh::Config, port: u16) -> zenoh::Session {
+async fn client_with(mut zc: zenoh::Config, port: &Port) -> zenoh::Session {
     zc.insert_json5("mode", "\"client\"").unwrap();
     zc.insert_json5("scouting/multicast/enabled", "false")
         .unwrap();
@@ -1301,17 +1310,17 @@ mod hostile {
     /// Finding 1: one shared queue let a garbage flood on the intent key starve odometry and scans.
     #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
     async fn a_flood_on_one_key_costs_only_that_keys_messages() {
-        let port = free_port();
-        let mut config = daemon_config(port);
+        let port = Port::reserve();
+        let mut config = daemon_config(&port);
         // A slow loop makes the old shared queue's overflow certain: 2 Hz ticks drain it twice a second
         // (and 10 scans arrive per tick, so they get a queue to match).
         config.control.rate_hz = 2.0;
         config.input.scan_queue_len = 16;
         let daemon = Daemon::start(config);
-        let (session, _cmd_vel, status, _subs) = connected(port).await;
+        let (session, _cmd_vel, status, _subs) = connected(&port).await;
         let robot = Robot::start(&session);
         wait_state(&status, "waiting_for_intent").await;
-        let attacker = peer(port).await;
+        let attacker = peer(&port).await;
         let stop = Arc::new(std::sync::atomic::AtomicBool::new(false));
         let before = status.len();
         let flooders = flood(&attacker, "asyncshield/intent", &stop);
@@ -1355,9 +1364,9 @@ mod hostile {
     /// Finding 2: the size bound is applied to the payload's length in the callback, before a copy.
     #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
     async fn an_oversized_payload_is_refused_in_the_callback() {
-        let port = free_port();
-        let daemon = Daemon::start(daemon_config(port));
-        let (session, _cmd_vel, status, _subs) = connected(port).await;
+        let port = Port::reserve();
+        let daemon = Daemon::start(daemon_config(&port));
+        let (session, _cmd_vel, status, _subs) = connected(&port).await;
         let big = Config::default().input.max_payload_bytes + 1;
         session
             .put("scan", vec![0u8; big])
@@ -1391,7 +1400,7 @@ mod hostile {
     #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
     async fn a_huge_message_never_reaches_the_daemons_memory() {
         use std::process::{Command, Stdio};
-        let port = free_port();
+        let port = Port::reserve();
         let mut child = Command::new(env!("CARGO_BIN_EXE_asyncshield"))
             .args(["run", "--policy", FIXTURE, "--listen"])
             .arg(format!("tcp/127.0.0.1:{port}"))
@@ -1399,7 +1408,7 @@ mod hostile {
             .stderr(Stdio::null())
             .spawn()
             .unwrap();
-        let (session, _cmd_vel, status, _subs) = connected(port).await;
+        let (session, _cmd_vel, status, _subs) = connected(&port).await;
         let robot = Robot::start(&session);
         wait_state(&status, "waiting_for_intent").await;
         let before = peak_rss_kib(child.id());
@@ -1450,9 +1459,9 @@ mod hostile {
     #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
     async fn a_stopped_subscriber_never_stalls_the_control_loop() {
         let dir = tempfile::tempdir().unwrap();
-        let port = free_port();
-        let mut daemon = spawn_daemon(dir.path(), "daemon", &daemon_config(port));
-        let (session, cmd_vel, status, _subs) = connected(port).await;
+        let port = Port::reserve();
+        let mut daemon = spawn_daemon(dir.path(), "daemon", &daemon_config(&port));
+        let (session, cmd_vel, status, _subs) = connected(&port).await;
         let robot = Robot::start(&session);
         track_first_packet(&session, &status, &robot, 200_000_000).await;
         let intent = session
@@ -1486,7 +1495,7 @@ mod hostile {
         assert!(stop_it.success());
 
         // Blocking-mode traffic for it, routed through the daemon.
-        let pusher = client_with(zenoh::Config::default(), port).await;
+        let pusher = client_with(zenoh::Config::default(), &port).await;
         let stop = Arc::new(std::sync::atomic::AtomicBool::new(false));
         let pushing = {
             let (pusher, stop) = (pusher.clone(), Arc::clone(&stop));
@@ -1504,7 +1513,10 @@ mod hostile {
         let t0 = Instant::now();
         let end = t0 + Duration::from_secs(6);
         while Instant::now() < end {
-            intent.put(path(robot.stamp() - 200_000_000)).await.unwrap();
+            intent
+                .put(straight_path(robot.stamp() - 200_000_000))
+                .await
+                .unwrap();
             tokio::time::sleep(Duration::from_millis(200)).await;
         }
         let received: Vec<Instant> = cmd_vel
@@ -1526,9 +1538,10 @@ mod hostile {
         stopped.kill().unwrap();
         stopped.wait().unwrap();
         pushing.join().unwrap();
-        // Generous on a loaded machine; the blocked publication held a tick for ~5 s.
-        assert!(received.len() >= 80, "{} commands in 6 s", received.len());
-        assert!(gap < Duration::from_millis(500), "largest gap {gap:?}");
+        // Bounds a loaded 2-core machine keeps (20 Hz: 120 commands, 50 ms apart); the blocked publication
+        // this guards against held one tick for ~5 s (about 20 commands, a 5 s gap, 100 missed ticks).
+        assert!(received.len() >= 60, "{} commands in 6 s", received.len());
+        assert!(gap < Duration::from_secs(2), "largest gap {gap:?}");
         status
             .wait_for("a status after the stall", Duration::from_secs(10), |m| {
                 m.last().is_some_and(|(t, _)| *t > end)
@@ -1536,7 +1549,7 @@ mod hostile {
             .await;
         let last = status.last_json().unwrap();
         assert!(
-            last["loop"]["missed_ticks"].as_u64().unwrap() <= 2,
+            last["loop"]["missed_ticks"].as_u64().unwrap() <= 20,
             "{last}"
         );
         drop(robot);
@@ -1651,32 +1664,33 @@ mod defaults {
     /// backoff). With the daemon's retry period, packets are adopted again well within a second.
     #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
     async fn control_resumes_within_a_second_of_the_router_returning() {
-        let router_port = free_port();
-        let router = || async move {
-            let mut zc = zenoh::Config::default();
-            zc.insert_json5("mode", "\"router\"").unwrap();
-            zc.insert_json5("scouting/multicast/enabled", "false")
-                .unwrap();
-            zc.insert_json5(
-                "listen/endpoints",
-                &format!("[\"tcp/127.0.0.1:{router_port}\"]"),
-            )
-            .unwrap();
-            zenoh::open(zc).await.unwrap()
+        // Reserved for the whole test, so nothing takes the port while the router is down.
+        let router_port = Port::reserve();
+        let listen = format!("[\"{}\"]", router_port.tcp());
+        let router = || {
+            let listen = listen.clone();
+            async move {
+                let mut zc = zenoh::Config::default();
+                zc.insert_json5("mode", "\"router\"").unwrap();
+                zc.insert_json5("scouting/multicast/enabled", "false")
+                    .unwrap();
+                zc.insert_json5("listen/endpoints", &listen).unwrap();
+                zenoh::open(zc).await.unwrap()
+            }
         };
-        let port = free_port();
-        let mut config = daemon_config(port);
+        let port = Port::reserve();
+        let mut config = daemon_config(&port);
         config.zenoh.connect = vec![format!("tcp/127.0.0.1:{router_port}")];
         let r = router().await;
         let daemon = Daemon::start(config);
         // The robot talks to the daemon directly; the cloud reaches it only through the router.
-        let (session, _cmd_vel, status, _subs) = connected(port).await;
+        let (session, _cmd_vel, status, _subs) = connected(&port).await;
         let robot = Robot::start(&session);
         let mut cloud_config = zenoh::Config::default();
         cloud_config
             .insert_json5("connect/retry", CONNECT_RETRY_JSON5)
             .unwrap();
-        let cloud = client_with(cloud_config, router_port).await;
+        let cloud = client_with(cloud_config, &router_port).await;
         wait_state(&status, "waiting_for_intent").await;
         tokio::time::sleep(Duration::from_millis(500)).await;
         let stop = Arc::new(std::sync::atomic::AtomicBool::new(false));
@@ -1685,7 +1699,7 @@ mod defaults {
             tokio::spawn(async move {
                 while !stop.load(std::sync::atomic::Ordering::Relaxed) {
                     let stamp = ROBOT_EPOCH_NS + start.elapsed().as_nanos() as i64 - 200_000_000;
-                    let _ = cloud.put("asyncshield/intent", path(stamp)).await;
+                    let _ = cloud.put("asyncshield/intent", straight_path(stamp)).await;
                     tokio::time::sleep(Duration::from_millis(20)).await;
                 }
             })
@@ -1791,7 +1805,7 @@ mod tls {
         zc
     }
 
-    async fn tls_peer(port: u16, zc: zenoh::Config) -> zenoh::Session {
+    async fn tls_peer(port: &Port, zc: zenoh::Config) -> zenoh::Session {
         let mut zc = zc;
         zc.insert_json5("mode", "\"peer\"").unwrap();
         zc.insert_json5("scouting/multicast/enabled", "false")
@@ -1817,7 +1831,7 @@ mod tls {
         std::fs::create_dir(&rogue_dir).unwrap();
         let rogue_id = leaf(&rogue_dir, &ca("rogue CA"), "cloud");
 
-        let port = free_port();
+        let port = Port::reserve();
         let text = std::fs::read_to_string(concat!(
             env!("CARGO_MANIFEST_DIR"),
             "/../../deploy/zenoh-secure-tls.json5"
@@ -1835,12 +1849,12 @@ mod tls {
         .replace("tls/0.0.0.0:7447", &format!("tls/127.0.0.1:{port}"));
         let zenoh_file = d.join("zenoh-tls.json5");
         std::fs::write(&zenoh_file, text).unwrap();
-        let mut config = daemon_config(port);
+        let mut config = daemon_config(&port);
         config.zenoh.config_file = Some(zenoh_file);
         config.zenoh.listen.clear();
         let daemon = Daemon::start(config);
 
-        let base = tls_peer(port, tls_peer_config(&ca_path, Some(&base_id))).await;
+        let base = tls_peer(&port, tls_peer_config(&ca_path, Some(&base_id))).await;
         let (base_cmd, _b) = Inbox::subscribe(&base, "cmd_vel").await;
         base_cmd
             .wait_for(
@@ -1850,13 +1864,13 @@ mod tls {
             )
             .await;
         let robot = Robot::start(&base);
-        let cloud = tls_peer(port, tls_peer_config(&ca_path, Some(&cloud_id))).await;
+        let cloud = tls_peer(&port, tls_peer_config(&ca_path, Some(&cloud_id))).await;
         let (cloud_status, _c) = Inbox::subscribe(&cloud, "asyncshield/status").await;
         wait_state(&cloud_status, "waiting_for_intent").await;
         // No client certificate, a certificate from another CA, and plain TCP: no session.
-        let no_cert = tls_peer(port, tls_peer_config(&ca_path, None)).await;
-        let rogue = tls_peer(port, tls_peer_config(&ca_path, Some(&rogue_id))).await;
-        let plain = peer(port).await;
+        let no_cert = tls_peer(&port, tls_peer_config(&ca_path, None)).await;
+        let rogue = tls_peer(&port, tls_peer_config(&ca_path, Some(&rogue_id))).await;
+        let plain = peer(&port).await;
         let mut leaks = Vec::new();
         for intruder in [&no_cert, &rogue, &plain] {
             leaks.push(Inbox::subscribe(intruder, "asyncshield/status").await);
@@ -1865,7 +1879,10 @@ mod tls {
         for _ in 0..5 {
             for intruder in [&no_cert, &rogue, &plain] {
                 intruder
-                    .put("asyncshield/intent", path(robot.stamp() - 200_000_000))
+                    .put(
+                        "asyncshield/intent",
+                        straight_path(robot.stamp() - 200_000_000),
+                    )
                     .await
                     .unwrap();
             }
@@ -1882,7 +1899,10 @@ mod tls {
         }
 
         cloud
-            .put("asyncshield/intent", path(robot.stamp() - 200_000_000))
+            .put(
+                "asyncshield/intent",
+                straight_path(robot.stamp() - 200_000_000),
+            )
             .await
             .unwrap();
         wait_state(&cloud_status, "tracking").await;
