@@ -5,6 +5,10 @@ use asyncshield_netem::{Link, Profile, SendDecision, TraceEntry};
 const S: i64 = 1_000_000_000;
 const MS: i64 = 1_000_000;
 
+/// The relay test's profile: U(20, 60) ms delay, 20 % Bernoulli loss.
+const RELAY_PROFILE: &str = "delay = { kind = \"uniform\", min_s = 0.02, max_s = 0.06 }\n\
+                             loss = { kind = \"bernoulli\", probability = 0.2 }";
+
 fn profile(text: &str) -> Profile {
     Profile::parse(text, "test").unwrap_or_else(|e| panic!("{e}"))
 }
@@ -43,6 +47,29 @@ fn quantile(values: &mut [f64], p: f64) -> f64 {
 // Loss, delay and blackout statistics over ≥ 100k packets against the models' closed forms.
 mod statistics {
     use super::*;
+
+    /// The virtual-time twin of the relay test (`relay::relayed_samples_meet_their_links_fate_and_keep_their_bytes`),
+    /// which checks each relayed sample against this link's decision instead of wall-clock quantiles.
+    #[test]
+    fn uniform_delay_and_bernoulli_loss_match_the_closed_form() {
+        let n = 100_000;
+        let trace = run(&profile(RELAY_PROFILE), 42, n, 4 * MS);
+        let lost = fraction(&trace, SendDecision::DroppedByLoss);
+        assert!(
+            (lost - 0.2).abs() < 4.0 * (0.2 * 0.8 / n as f64).sqrt(),
+            "loss {lost}"
+        );
+        let mut delays = delays_s(&trace);
+        assert!(delays.iter().all(|d| (0.02..=0.06).contains(d)));
+        for p in [0.1, 0.5, 0.9] {
+            let got = quantile(&mut delays, p);
+            let expected = 0.02 + p * 0.04;
+            assert!(
+                (got - expected).abs() < 5e-4,
+                "p{p}: {got} s vs {expected} s"
+            );
+        }
+    }
 
     #[test]
     fn bernoulli_loss_is_within_three_sigma() {
@@ -445,22 +472,22 @@ mod ordering {
 }
 
 // The real-time relay between two real Zenoh sessions on loopback (multicast scouting off, explicit TCP
-// endpoint on a free port): relayed delays and loss match the profile, bytes are unchanged.
+// endpoint on a reserved port): each sample meets the fate the seeded link gives it (the same `Link` the
+// virtual-time tests above prove), never early; bytes are unchanged.
 #[cfg(feature = "relay")]
 mod relay {
     use std::collections::HashMap;
     use std::sync::mpsc;
     use std::time::{Duration, Instant};
 
-    use asyncshield_netem::Profile;
     use asyncshield_netem::relay::{RelayConfig, run};
+    use asyncshield_netem::{Link, SendDecision};
+    use asyncshield_testkit::Port;
     use rand::{RngExt, SeedableRng};
     use zenoh::bytes::Encoding;
 
     const MEASURED: u32 = 500;
     const PERIOD: Duration = Duration::from_millis(4);
-    const MIN_DELAY_MS: f64 = 20.0;
-    const MAX_DELAY_MS: f64 = 60.0;
     const LOSS: f64 = 0.2;
 
     fn loopback_config(endpoint_key: &str, endpoint: &str) -> zenoh::Config {
@@ -475,13 +502,10 @@ mod relay {
         config
     }
 
-    fn free_port() -> u16 {
-        std::net::TcpListener::bind("127.0.0.1:0")
-            .unwrap()
-            .local_addr()
-            .unwrap()
-            .port()
-    }
+    /// How late a relayed sample may be on top of its delay: what a loaded 2-core machine keeps. A relay that
+    /// held samples for its stats period (500 ms here) or by a wrong unit still fails the median check.
+    const LATE_MAX: Duration = Duration::from_secs(1);
+    const LATE_MEDIAN_MAX: Duration = Duration::from_millis(100);
 
     /// Payload: a phase byte (0 warm-up, 1 measured), the sequence number, then random bytes.
     fn payload(phase: u8, seq: u32, rng: &mut impl RngExt) -> Vec<u8> {
@@ -492,28 +516,20 @@ mod relay {
     }
 
     #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-    async fn relayed_samples_follow_the_profile_and_keep_their_bytes() {
+    async fn relayed_samples_meet_their_links_fate_and_keep_their_bytes() {
         tokio::time::timeout(Duration::from_secs(30), relay_round_trip())
             .await
             .expect("relay test timed out");
     }
 
     async fn relay_round_trip() {
-        let endpoint = format!("tcp/127.0.0.1:{}", free_port());
-        let profile = Profile::parse(
-            &format!(
-                "delay = {{ kind = \"uniform\", min_s = {}, max_s = {} }}\n\
-                 loss = {{ kind = \"bernoulli\", probability = {LOSS} }}",
-                MIN_DELAY_MS / 1e3,
-                MAX_DELAY_MS / 1e3
-            ),
-            "relay-test",
-        )
-        .unwrap();
+        let port = Port::reserve();
+        let endpoint = port.tcp();
+        let profile = super::profile(super::RELAY_PROFILE);
         let mut config = RelayConfig::new(
             "test/cloud/intent",
             "test/robot/intent",
-            profile,
+            profile.clone(),
             loopback_config("listen/endpoints", &endpoint),
         );
         config.seed = 42;
@@ -581,18 +597,56 @@ mod relay {
                 .unwrap();
             sent.insert(seq, (sent_at, bytes, attachment));
         }
-        tokio::time::sleep(Duration::from_millis(MAX_DELAY_MS as u64 + 300)).await;
+
+        // The relay's fates, in virtual time: its link with the same profile and seed, fed the same samples in
+        // the same order (the warm-ups first). Uniform delay and Bernoulli loss draw the same numbers whatever
+        // the send times, so every sample's fate and delay are known exactly.
+        let mut twin: Link<()> = Link::new(&profile, 42);
+        for _ in 0..warm_ups {
+            twin.send(0, ());
+        }
+        let expected: HashMap<u32, Duration> = (0..MEASURED)
+            .filter_map(|seq| match twin.send(0, ()) {
+                SendDecision::Delivered { arrival_ns } => {
+                    Some((seq, Duration::from_nanos(arrival_ns as u64)))
+                }
+                _ => None,
+            })
+            .collect();
+
+        // Wait (bounded) for every sample the twin delivers, however loaded the machine, then stop.
+        let mut received = Vec::new();
+        let deadline = Instant::now() + Duration::from_secs(10);
+        let mut measured = 0;
+        while measured < expected.len() && Instant::now() < deadline {
+            match rx.try_recv() {
+                Ok(r) => {
+                    measured += usize::from(r.1[0] == 1);
+                    received.push(r);
+                }
+                Err(_) => tokio::time::sleep(Duration::from_millis(10)).await,
+            }
+        }
+        // Anything the relay would still (wrongly) send.
+        tokio::time::sleep(Duration::from_millis(100)).await;
         stop.send(()).unwrap();
         let stats = relay.await.unwrap().unwrap();
+        received.extend(rx.try_iter());
+        // The relay saw every sample (reliable loopback TCP), in order: the twin's fates are its fates.
+        assert_eq!(stats.sent, u64::from(warm_ups + MEASURED), "{stats:?}");
 
         let mut delays_ms = Vec::new();
+        let mut late = Vec::new();
         let mut seen = std::collections::HashSet::new();
-        while let Ok((at, bytes, attachment, encoding)) = rx.try_recv() {
+        for (at, bytes, attachment, encoding) in received {
             if bytes[0] != 1 {
                 continue;
             }
             let seq = u32::from_le_bytes(bytes[1..5].try_into().unwrap());
             assert!(seen.insert(seq), "sample {seq} relayed twice");
+            let delay = *expected
+                .get(&seq)
+                .unwrap_or_else(|| panic!("sample {seq} relayed, but its link drops it"));
             let (sent_at, sent_bytes, sent_attachment) = &sent[&seq];
             assert_eq!(&bytes, sent_bytes, "payload of {seq} changed");
             assert_eq!(
@@ -601,11 +655,34 @@ mod relay {
                 "attachment of {seq} changed"
             );
             assert_eq!(encoding, Encoding::APPLICATION_OCTET_STREAM);
-            delays_ms.push(at.duration_since(*sent_at).as_secs_f64() * 1e3);
+            let took = at.duration_since(*sent_at);
+            // Never early: the relay sends at its arrival, and it received the sample after we sent it.
+            assert!(
+                took >= delay,
+                "sample {seq} after {took:?}, its delay {delay:?}"
+            );
+            assert!(
+                took - delay <= LATE_MAX,
+                "sample {seq} after {took:?}, its delay {delay:?}"
+            );
+            late.push(took - delay);
+            delays_ms.push(took.as_secs_f64() * 1e3);
         }
+        assert_eq!(
+            seen.len(),
+            expected.len(),
+            "relayed {} of the {} samples its link delivers",
+            seen.len(),
+            expected.len()
+        );
+        late.sort();
+        let late_median = late[late.len() / 2];
+        assert!(
+            late_median <= LATE_MEDIAN_MAX,
+            "median lateness {late_median:?}"
+        );
 
-        // The relay saw every sample (reliable loopback TCP) and accounted for each one.
-        assert_eq!(stats.sent, u64::from(warm_ups + MEASURED), "{stats:?}");
+        // It accounted for each one.
         assert_eq!(
             stats.sent,
             stats.delivered + stats.dropped_by_loss,
@@ -625,23 +702,11 @@ mod relay {
             "relayed loss {loss}"
         );
 
-        // Delay: never early; quantiles of U(20, 60) ms plus a small scheduling overhead.
+        // The delays' distribution is the profile's: proven in virtual time by
+        // `statistics::uniform_delay_and_bernoulli_loss_match_the_closed_form` on this very profile.
         delays_ms.sort_by(f64::total_cmp);
-        assert!(
-            delays_ms[0] >= MIN_DELAY_MS - 0.5,
-            "a sample arrived early: {} ms",
-            delays_ms[0]
-        );
-        for p in [0.1, 0.5, 0.9] {
-            let got = delays_ms[((delays_ms.len() - 1) as f64 * p).round() as usize];
-            let expected = MIN_DELAY_MS + p * (MAX_DELAY_MS - MIN_DELAY_MS);
-            assert!(
-                got > expected - 3.0 && got < expected + 10.0,
-                "p{p}: {got:.2} ms vs {expected} ms"
-            );
-        }
         eprintln!(
-            "relay: {} of {MEASURED} relayed, p10/p50/p90 = {:.2}/{:.2}/{:.2} ms, max {:.2} ms",
+            "relay: {} of {MEASURED} relayed, p10/p50/p90 = {:.2}/{:.2}/{:.2} ms, max {:.2} ms, median {late_median:?} late",
             delays_ms.len(),
             delays_ms[delays_ms.len() / 10],
             delays_ms[delays_ms.len() / 2],
