@@ -19,6 +19,7 @@ use asyncshield::live::{self, LiveEpisode, LiveSettings, RobotSettings};
 use asyncshield::netem::Link;
 use asyncshield::sim::episode::{Episode, network_seed};
 use asyncshield::sim::scenario::Scenario;
+use asyncshield_testkit::Port;
 
 /// A scenario of `tests/scenarios/` as the offline evaluation runs it (20 Hz).
 fn offline(file: &str) -> Scenario {
@@ -33,15 +34,6 @@ fn live_robot(mut s: Scenario) -> Scenario {
     s.episode.control_hz = 50.0;
     s.episode.physics_substeps = 1;
     s
-}
-
-fn free_endpoint() -> String {
-    let port = std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port();
-    format!("tcp/127.0.0.1:{port}")
 }
 
 fn settings(scenario: &Scenario, router: &str, mode: Mode, namespace: &str) -> LiveSettings {
@@ -97,7 +89,9 @@ async fn a_blackout_longer_than_the_intent_timeout_stops_the_robot_then_it_drive
                 .then_some((seed, first))
         })
         .expect("a seed with an early outage");
-    let router = free_endpoint();
+    // Reserved for the whole test (asyncshield_testkit::Port): no other socket takes the router's port.
+    let port = Port::reserve();
+    let router = port.tcp();
     let _router = live::open_router(&router).await.unwrap();
     let e = live::run_episode(
         &settings(&scenario, &router, Mode::Asyncshield, "robot"),
@@ -149,7 +143,9 @@ async fn two_robots_on_one_router_are_kept_apart_by_their_namespaces() {
     let scenario = live_robot(offline("live-open-blackout.toml"));
     let mut open = scenario.clone();
     open.network = asyncshield::netem::Profile::load("ideal").unwrap();
-    let router = free_endpoint();
+    // Reserved for the whole test (asyncshield_testkit::Port): no other socket takes the router's port.
+    let port = Port::reserve();
+    let router = port.tcp();
     let router_session = live::open_router(&router).await.unwrap();
     // Everything the fleet publishes, as the router sees it.
     let keys: Arc<Mutex<BTreeSet<String>>> = Arc::default();

@@ -9,39 +9,24 @@
 //! It spawns `asyncshield run` (next to this example's binary, or `--daemon PATH`), connects as a peer
 //! and plays a robot: odometry at 50 Hz, scans at 20 Hz, a fresh waypoint packet at 3 Hz.
 
-use asyncshield_core::stamp::Stamp;
-use asyncshield_daemon::msg::{self, Message};
+use asyncshield_testkit::{Port, cdr};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-fn header(stamp_ns: i64, frame: &str) -> msg::Header {
-    msg::Header::at(Stamp(stamp_ns), frame).expect("the wall clock fits a ROS time")
-}
-
 fn odom(stamp_ns: i64) -> Vec<u8> {
-    msg::Odometry::planar(header(stamp_ns, "odom"), "base_link", 0.0, 0.0, 0.0).to_cdr()
+    cdr::odom(stamp_ns, 0.0, 0.0, 0.0)
 }
 
+/// 360 beams, 2.0–3.8 m.
 fn scan(stamp_ns: i64) -> Vec<u8> {
-    let n = 360;
-    let inc = std::f32::consts::TAU / n as f32;
-    msg::LaserScan {
-        header: header(stamp_ns, "laser"),
-        angle_min: -std::f32::consts::PI,
-        angle_max: -std::f32::consts::PI + inc * (n - 1) as f32,
-        angle_increment: inc,
-        scan_time: 0.05,
-        range_min: 0.05,
-        range_max: 10.0,
-        ranges: (0..n).map(|i| 2.0 + (i % 7) as f32 * 0.3).collect(),
-        ..Default::default()
-    }
-    .to_cdr()
+    let ranges: Vec<f32> = (0..360).map(|i| 2.0 + (i % 7) as f32 * 0.3).collect();
+    cdr::scan(stamp_ns, &ranges)
 }
 
+/// 12 poses curving left.
 fn path(anchor_ns: i64) -> Vec<u8> {
     let points = (1..=12).map(|i| (0.25 * f64::from(i), 0.02 * f64::from(i * i)));
-    msg::Path::planar(header(anchor_ns, "base_link"), points).to_cdr()
+    cdr::path(anchor_ns, points)
 }
 
 /// `(utime + stime)` clock ticks and peak/current RSS in kB of a process, from /proc.
@@ -90,9 +75,8 @@ async fn main() -> anyhow::Result<()> {
         env!("CARGO_MANIFEST_DIR"),
         "/tests/fixtures/lookahead_fixture.onnx"
     );
-    let port = std::net::TcpListener::bind("127.0.0.1:0")?
-        .local_addr()?
-        .port();
+    // Held until the end: no other socket takes the daemon's port.
+    let port = Port::reserve();
     let mut child = std::process::Command::new(&daemon)
         .args([
             "run",
@@ -100,7 +84,7 @@ async fn main() -> anyhow::Result<()> {
             policy,
             "--no-multicast-scouting",
             "--listen",
-            &format!("tcp/127.0.0.1:{port}"),
+            &port.tcp(),
         ])
         .env("RUST_LOG", "warn")
         .spawn()?;
@@ -138,7 +122,7 @@ async fn main() -> anyhow::Result<()> {
         .map_err(|e| anyhow::anyhow!("{e}"))?;
 
     let start = Instant::now();
-    let robot_ns = |t: Instant| 1_700_000_000_000_000_000 + (t - start).as_nanos() as i64;
+    let robot_ns = |t: Instant| cdr::ROBOT_EPOCH_NS + (t - start).as_nanos() as i64;
     let warmup = Duration::from_secs(3);
     let mut scan_times = Vec::new();
     let mut cpu0 = None;

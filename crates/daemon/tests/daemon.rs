@@ -41,7 +41,7 @@ fn daemon_config(port: &Port) -> Config {
 }
 
 async fn peer(port: &Port) -> zenoh::Session {
-    peer_with(zenoh::Config::default(), &port).await
+    peer_with(zenoh::Config::default(), port).await
 }
 
 async fn peer_with(mut zc: zenoh::Config, port: &Port) -> zenoh::Session {
@@ -243,7 +243,7 @@ async fn connected(
     Inbox,
     Vec<zenoh::pubsub::Subscriber<()>>,
 ) {
-    let session = peer(&port).await;
+    let session = peer(port).await;
     let (cmd_vel, s1) = Inbox::subscribe(&session, "cmd_vel").await;
     let (status, s2) = Inbox::subscribe(&session, "asyncshield/status").await;
     status
@@ -734,7 +734,7 @@ mod recorder {
     use std::process::Command;
 
     fn recording_config(port: &Port, dir: &Path) -> Config {
-        let mut c = daemon_config(&port);
+        let mut c = daemon_config(port);
         c.recorder.enabled = true;
         c.recorder.dir = dir.to_owned();
         c
@@ -764,7 +764,7 @@ mod recorder {
     /// Records an in-process daemon driven for `seconds`; returns the `cmd_vel` a peer received.
     async fn record(port: &Port, config: Config, seconds: f64) -> Received {
         let daemon = Daemon::start(config);
-        let (session, cmd_vel, status, _subs) = connected(&port).await;
+        let (session, cmd_vel, status, _subs) = connected(port).await;
         drive(&session, &status, seconds).await;
         daemon.stop().await;
         // The shutdown zeros were put before the daemon's session closed; wait until they have landed (the
