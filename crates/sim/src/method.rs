@@ -6,17 +6,15 @@
 //! truth, the world or the network, so every method is measured on identical worlds, obstacle motion and
 //! network traces, with the same controller and limits.
 //!
-//! Shipped here (paper §V-A; the full list of DESIGN §7 builds on the same trait):
-//! - [`MethodKind::Naive`]: executes the latest packet as if it had been planned in the frame of the robot at
-//!   arrival, hard switch on every packet.
-//! - [`MethodKind::Reprojection`]: the core pose buffer and re-projection (paper Eq. 1), 0.2 m resampling,
-//!   and pure pursuit on the look-ahead points; no RL.
+//! Shipped here (paper §V-A; every method of DESIGN §7 builds on the same trait, and
+//! [`MethodId`](crate::baselines::MethodId) names and builds them all):
+//! - [`PurePursuit`] with [`Anchoring::Arrival`] is the paper's Naive: it executes the latest packet as if it
+//!   had been planned in the frame of the robot at arrival, hard switch on every packet.
+//! - [`PurePursuit`] with [`Anchoring::PacketStamp`] is re-projection + pure pursuit: the core pose buffer
+//!   and re-projection (paper Eq. 1), 0.2 m resampling, pure pursuit on the look-ahead points; no RL.
 //!
 //! Both are the same [`PathFollower`] with a different anchor: the packet's echoed `t_a`, or the arrival
 //! time. That one difference is the paper's "Latency is Geometry" argument.
-
-use std::fmt;
-use std::str::FromStr;
 
 use asyncshield_core::controller::{Chassis, Twist};
 use asyncshield_core::governor::GovernorConfig;
@@ -229,62 +227,6 @@ impl Method for PurePursuit {
     }
 }
 
-/// The methods this crate can build by name.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-#[non_exhaustive]
-pub enum MethodKind {
-    /// Latest packet executed as if current (paper §V-A "Naive").
-    Naive,
-    /// Core re-projection + resampling + pure pursuit, no RL.
-    Reprojection,
-}
-
-impl MethodKind {
-    /// Every buildable method.
-    pub const ALL: [MethodKind; 2] = [MethodKind::Naive, MethodKind::Reprojection];
-
-    /// The command-line name.
-    pub fn cli_name(self) -> &'static str {
-        match self {
-            MethodKind::Naive => "naive",
-            MethodKind::Reprojection => "reprojection",
-        }
-    }
-
-    /// A fresh instance.
-    pub fn build(self) -> Box<dyn Method + Send> {
-        match self {
-            MethodKind::Naive => Box::new(PurePursuit::new("Naive", Anchoring::Arrival)),
-            MethodKind::Reprojection => Box::new(PurePursuit::new(
-                "Re-projection + pure pursuit",
-                Anchoring::PacketStamp,
-            )),
-        }
-    }
-}
-
-impl fmt::Display for MethodKind {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(self.cli_name())
-    }
-}
-
-/// A method name that is not one of [`MethodKind::ALL`].
-#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-#[error("unknown method `{0}` (known: naive, reprojection)")]
-pub struct UnknownMethod(pub String);
-
-impl FromStr for MethodKind {
-    type Err = UnknownMethod;
-
-    fn from_str(s: &str) -> Result<Self, Self::Err> {
-        MethodKind::ALL
-            .into_iter()
-            .find(|k| k.cli_name() == s)
-            .ok_or_else(|| UnknownMethod(s.to_owned()))
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -361,13 +303,5 @@ mod tests {
         let look = follower.update(&odometry(100, 0.0, 0.0), &[empty, packet(0)]);
         assert!(look.is_some());
         assert_eq!(follower.rejected(), 2);
-    }
-
-    #[test]
-    fn method_names_parse() {
-        for kind in MethodKind::ALL {
-            assert_eq!(kind.cli_name().parse::<MethodKind>(), Ok(kind));
-        }
-        assert!("rtc".parse::<MethodKind>().is_err());
     }
 }

@@ -881,7 +881,7 @@ mod tests {
     use asyncshield_core::metrics::Outcome;
 
     use super::*;
-    use crate::method::{Method, MethodKind, TickInput};
+    use crate::method::{Anchoring, Method, PurePursuit, TickInput};
     use crate::world::{Obstacle, RandomWalk, Shape, WorldConfig};
 
     /// A hand-made situation's scenario: an ideal actuator (so timings are the geometry's), ideal network.
@@ -959,7 +959,10 @@ mod tests {
     fn the_oracle_lets_a_crossing_obstacle_pass_that_pure_pursuit_runs_into() {
         let scenario = scenario("dynamic_yield_to_robot = false", "");
         let mut pursuit = Episode::with_world(&scenario, crossing(&scenario), 0).unwrap();
-        drive_method(&mut pursuit, MethodKind::Reprojection.build().as_mut());
+        drive_method(
+            &mut pursuit,
+            &mut PurePursuit::new("Re-projection", Anchoring::PacketStamp),
+        );
         assert_eq!(pursuit.outcome(), Some(Outcome::Collision));
         let mut oracle = Episode::with_world(&scenario, crossing(&scenario), 0).unwrap();
         drive_oracle(&mut oracle, &small_config());

@@ -361,7 +361,7 @@ fn drive(episode: &mut Episode, method: &mut dyn Method, mut trace: Option<&mut 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::method::MethodKind;
+    use crate::method::{Anchoring, PurePursuit};
     use asyncshield_core::metrics::Outcome;
 
     /// The paper's evaluation world without dynamic obstacles, behind a constant one-way delay.
@@ -376,18 +376,26 @@ mod tests {
     #[test]
     fn same_inputs_give_byte_identical_records() {
         let scenario = Scenario::preset("paper-eval-mixed").unwrap();
-        for kind in MethodKind::ALL {
-            let a = record_episode(&scenario, 3, kind.build().as_mut()).unwrap();
-            let b = record_episode(&scenario, 3, kind.build().as_mut()).unwrap();
+        for anchoring in [Anchoring::Arrival, Anchoring::PacketStamp] {
+            let method = || PurePursuit::new("pure pursuit", anchoring);
+            let a = record_episode(&scenario, 3, &mut method()).unwrap();
+            let b = record_episode(&scenario, 3, &mut method()).unwrap();
             assert!(!a.steps.is_empty());
-            assert_eq!(a.to_json_bytes(), b.to_json_bytes(), "{kind}");
-            assert_eq!(
-                run_episode(&scenario, 3, kind.build().as_mut()).unwrap(),
-                a.summary
-            );
+            assert_eq!(a.to_json_bytes(), b.to_json_bytes(), "{anchoring:?}");
+            assert_eq!(run_episode(&scenario, 3, &mut method()).unwrap(), a.summary);
         }
-        let other = record_episode(&scenario, 4, MethodKind::Naive.build().as_mut()).unwrap();
-        let first = record_episode(&scenario, 3, MethodKind::Naive.build().as_mut()).unwrap();
+        let other = record_episode(
+            &scenario,
+            4,
+            &mut PurePursuit::new("Naive", Anchoring::Arrival),
+        )
+        .unwrap();
+        let first = record_episode(
+            &scenario,
+            3,
+            &mut PurePursuit::new("Naive", Anchoring::Arrival),
+        )
+        .unwrap();
         assert_ne!(other.to_json_bytes(), first.to_json_bytes());
     }
 
@@ -395,10 +403,18 @@ mod tests {
     fn methods_see_identical_worlds_and_network_traces() {
         let scenario = Scenario::preset("paper-eval-mixed").unwrap();
         for seed in [1, 2] {
-            let naive =
-                record_episode(&scenario, seed, MethodKind::Naive.build().as_mut()).unwrap();
-            let aligned =
-                record_episode(&scenario, seed, MethodKind::Reprojection.build().as_mut()).unwrap();
+            let naive = record_episode(
+                &scenario,
+                seed,
+                &mut PurePursuit::new("Naive", Anchoring::Arrival),
+            )
+            .unwrap();
+            let aligned = record_episode(
+                &scenario,
+                seed,
+                &mut PurePursuit::new("Re-projection", Anchoring::PacketStamp),
+            )
+            .unwrap();
             assert_eq!(naive.obstacles, aligned.obstacles);
             assert_eq!((naive.start, naive.goal), (aligned.start, aligned.goal));
             // Episodes may end at different ticks, and obstacles that yield to a robot follow that robot's
@@ -449,10 +465,10 @@ mod tests {
         // Static obstacles only: dynamic ones end most episodes within seconds, whatever the method does.
         let seeds = 0..12;
         // (successes, mean CTE over the episodes) per latency.
-        let run = |scenario: &Scenario, kind: MethodKind| {
+        let run = |scenario: &Scenario, anchoring: Anchoring| {
             let summaries: Vec<_> = seeds
                 .clone()
-                .map(|s| run_episode(scenario, s, kind.build().as_mut()).unwrap())
+                .map(|s| run_episode(scenario, s, &mut PurePursuit::new("m", anchoring)).unwrap())
                 .collect();
             let successes = summaries
                 .iter()
@@ -465,8 +481,8 @@ mod tests {
         let (mut naive, mut aligned) = (Vec::new(), Vec::new());
         for delay_s in [0.2, 0.8, 1.5] {
             let scenario = static_world_with_delay(delay_s);
-            naive.push(run(&scenario, MethodKind::Naive));
-            aligned.push(run(&scenario, MethodKind::Reprojection));
+            naive.push(run(&scenario, Anchoring::Arrival));
+            aligned.push(run(&scenario, Anchoring::PacketStamp));
         }
         let report = format!(
             "(successes of 12, mean CTE m) at 0.2/0.8/1.5 s: Naive {naive:?}, re-projection {aligned:?}"
@@ -486,8 +502,12 @@ mod tests {
     #[test]
     fn records_describe_the_episode() {
         let scenario = Scenario::preset("paper-eval-ideal").unwrap();
-        let trace =
-            record_episode(&scenario, 5, MethodKind::Reprojection.build().as_mut()).unwrap();
+        let trace = record_episode(
+            &scenario,
+            5,
+            &mut PurePursuit::new("Re-projection", Anchoring::PacketStamp),
+        )
+        .unwrap();
         assert_eq!(trace.steps.len() as u64, trace.summary.steps);
         assert_eq!(trace.steps[0].stamp_ns, 0);
         // Ideal link: every packet arrives 200 ms after its anchor, and the first one is sent at t = 0.

@@ -247,7 +247,7 @@ impl Method for A2c2 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::method::{MethodKind, Odometry};
+    use crate::method::{Anchoring, Odometry, PurePursuit};
     use crate::vla::WaypointPacket;
     use asyncshield_core::controller::{Chassis, Twist};
     use asyncshield_core::math::{Pose, pose};
@@ -267,7 +267,7 @@ mod tests {
     #[test]
     fn head_loads_and_changes_the_naive_base_subgoal() {
         let mut a2c2 = A2c2::new("a2c2", ResidualHead::from_path(FIXTURE).unwrap());
-        let mut naive = MethodKind::Naive.build();
+        let mut naive = PurePursuit::new("Naive", Anchoring::Arrival);
         let context = MethodContext {
             chassis: Chassis::default(),
             control_period_s: 0.05,

@@ -27,7 +27,7 @@ use asyncshield_core::metrics::EpisodeSummary;
 use asyncshield_netem::Profile;
 
 use crate::episode::EpisodeError;
-use crate::method::{Method, MethodKind, PurePursuit};
+use crate::method::{Method, PurePursuit};
 use crate::oracle::{OracleConfig, run_oracle_episode};
 use crate::scenario::Scenario;
 
@@ -161,7 +161,7 @@ impl MethodId {
     pub fn label(self) -> &'static str {
         match self {
             MethodId::AsyncShield => "AsyncShield (Full)",
-            MethodId::A2c2 => "A2C2 (edge adaptation)",
+            MethodId::A2c2 => "A2C2 (edge adaptation; head trained on the old worlds)",
             MethodId::Rtc => "RTC-style stitching",
             MethodId::Naive => "Naive",
             MethodId::NoTemporalAlignment => "w/o Temporal Alignment",
@@ -242,8 +242,8 @@ impl MethodId {
         Ok(Runner::Method(match self {
             MethodId::Oracle => return Ok(Runner::Oracle(OracleConfig::default())),
             MethodId::BlindFresh => Box::new(PurePursuit::new(name, PacketStamp)),
-            MethodId::Naive => MethodKind::Naive.build(),
-            MethodId::Reprojection => MethodKind::Reprojection.build(),
+            MethodId::Naive => Box::new(PurePursuit::new(name, Arrival)),
+            MethodId::Reprojection => Box::new(PurePursuit::new(name, PacketStamp)),
             MethodId::Rtc => Box::new(rtc::RtcStitching::new(name)),
             MethodId::NoRlAdapter => {
                 Box::new(dwa::DwaTracker::new(name, dwa::DwaConfig::default()))

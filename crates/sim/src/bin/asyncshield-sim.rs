@@ -3,6 +3,7 @@
 //! ```text
 //! asyncshield-sim run --scenario paper-eval-mixed --seed 7 --method reprojection --plot ep7.png --mcap ep7.mcap
 //! asyncshield-sim run --scenario my.toml --seed 0 --episodes 100 --method naive
+//! asyncshield-sim run --scenario paper-eval-mixed --seed 7 --method asyncshield --plot ep7-full.png
 //! asyncshield-sim scenarios
 //! asyncshield-sim eval --scenario paper-eval-ideal paper-eval-mixed --methods all --episodes 600 --seed 0 --out results
 //! ```
@@ -14,11 +15,11 @@ use std::process::ExitCode;
 
 use anyhow::Context;
 use asyncshield_core::metrics::{EpisodeSummary, Outcome, aggregate};
+use asyncshield_sim::baselines::{MethodId, Models, Runner};
 use asyncshield_sim::mcap_export::write_mcap_file;
-use asyncshield_sim::method::MethodKind;
 use asyncshield_sim::plot::write_figure;
 use asyncshield_sim::scenario::Scenario;
-use asyncshield_sim::trace::{record_episode, run_episode};
+use asyncshield_sim::trace::record_episode;
 use clap::{Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
 
@@ -73,15 +74,8 @@ struct EvalArgs {
     /// Worker threads (default: one per core); results do not depend on it.
     #[arg(long)]
     threads: Option<usize>,
-    /// AsyncShield model (default: models/asyncshield.onnx of this checkout).
-    #[arg(long)]
-    model: Option<PathBuf>,
-    /// λ = 0 model of the w/o-safety ablation (default: models/asyncshield-nosafety.onnx).
-    #[arg(long)]
-    model_nosafety: Option<PathBuf>,
-    /// A2C2 residual head (default: models/a2c2-head.onnx).
-    #[arg(long)]
-    a2c2_head: Option<PathBuf>,
+    #[command(flatten)]
+    models: ModelArgs,
     /// Skip Fig. 3 and its MCAP files.
     #[arg(long)]
     no_figure: bool,
@@ -95,9 +89,10 @@ struct RunArgs {
     /// Seed of the first episode (default: the scenario's `seeds.first`).
     #[arg(long)]
     seed: Option<u64>,
-    /// Method: naive | reprojection.
+    /// Method, any that `eval` runs: asyncshield, a2c2, rtc, naive, no-temporal-alignment, no-rl-adapter,
+    /// no-safety, asyncshield-governor, reprojection, oracle, blind-fresh.
     #[arg(long, default_value = "reprojection")]
-    method: MethodKind,
+    method: MethodId,
     /// Number of consecutive episodes.
     #[arg(long, default_value_t = 1)]
     episodes: u64,
@@ -108,6 +103,33 @@ struct RunArgs {
     /// MCAP file for Foxglove, named like `--plot`.
     #[arg(long)]
     mcap: Option<PathBuf>,
+    #[command(flatten)]
+    models: ModelArgs,
+}
+
+/// The model files of the learned methods.
+#[derive(clap::Args)]
+struct ModelArgs {
+    /// AsyncShield model (default: models/asyncshield.onnx of this checkout).
+    #[arg(long)]
+    model: Option<PathBuf>,
+    /// λ = 0 model of the w/o-safety ablation (default: models/asyncshield-nosafety.onnx).
+    #[arg(long)]
+    model_nosafety: Option<PathBuf>,
+    /// A2C2 residual head (default: models/a2c2-head.onnx).
+    #[arg(long)]
+    a2c2_head: Option<PathBuf>,
+}
+
+impl ModelArgs {
+    fn models(&self) -> Models {
+        let defaults = Models::default();
+        Models {
+            asyncshield: self.model.clone().unwrap_or(defaults.asyncshield),
+            no_safety: self.model_nosafety.clone().unwrap_or(defaults.no_safety),
+            a2c2_head: self.a2c2_head.clone().unwrap_or(defaults.a2c2_head),
+        }
+    }
 }
 
 fn main() -> ExitCode {
@@ -143,7 +165,12 @@ fn main() -> ExitCode {
                 Ok(()) => ExitCode::SUCCESS,
                 Err(e) => {
                     eprintln!("error: {e:#}");
-                    ExitCode::from(1)
+                    // A model that is missing or refused is a bad argument, like an unknown scenario.
+                    ExitCode::from(if e.is::<asyncshield_sim::baselines::Unavailable>() {
+                        2
+                    } else {
+                        1
+                    })
                 }
             }
         }
@@ -170,11 +197,19 @@ fn run(scenario: &Scenario, args: &RunArgs) -> anyhow::Result<()> {
             std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
         }
     }
+    let models = args.models.models();
     let mut summaries: Vec<EpisodeSummary> = Vec::new();
     for seed in first..first + args.episodes {
-        let mut method = args.method.build();
+        // A fresh instance per episode, as `eval` builds them.
+        let mut runner = args.method.build(&models)?;
         let summary = if args.plot.is_some() || args.mcap.is_some() {
-            let trace = record_episode(scenario, seed, method.as_mut())
+            let Runner::Method(method) = &mut runner else {
+                anyhow::bail!(
+                    "{} drives the actuator from the ground truth and records no trace: run it without --plot / --mcap",
+                    args.method.label()
+                );
+            };
+            let trace = record_episode(&args.method.scenario_for(scenario), seed, method.as_mut())
                 .with_context(|| format!("episode {seed}"))?;
             if let Some(template) = &args.plot {
                 let path = output_path(template, seed, args.episodes);
@@ -186,7 +221,8 @@ fn run(scenario: &Scenario, args: &RunArgs) -> anyhow::Result<()> {
             }
             trace.summary
         } else {
-            run_episode(scenario, seed, method.as_mut())
+            args.method
+                .run_episode(&mut runner, scenario, seed)
                 .with_context(|| format!("episode {seed}"))?
         };
         summaries.push(summary);
@@ -234,7 +270,6 @@ fn run(scenario: &Scenario, args: &RunArgs) -> anyhow::Result<()> {
 }
 
 fn eval(args: EvalArgs) -> anyhow::Result<()> {
-    use asyncshield_sim::baselines::{MethodId, Models};
     use asyncshield_sim::eval::{EvalConfig, EvalError, Progress, evaluate};
     let methods = if args.methods.iter().any(|m| m == "all") {
         MethodId::ALL.to_vec()
@@ -245,12 +280,7 @@ fn eval(args: EvalArgs) -> anyhow::Result<()> {
             .collect::<Result<_, _>>()
             .map_err(EvalError::from)?
     };
-    let defaults = Models::default();
-    let models = Models {
-        asyncshield: args.model.unwrap_or(defaults.asyncshield),
-        no_safety: args.model_nosafety.unwrap_or(defaults.no_safety),
-        a2c2_head: args.a2c2_head.unwrap_or(defaults.a2c2_head),
-    };
+    let models = args.models.models();
     let config = EvalConfig {
         scenarios: args.scenario,
         overrides: args.overrides,
