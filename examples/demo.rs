@@ -2,14 +2,16 @@
 //! network, all talking to the real daemon over real Zenoh sessions on loopback.
 //!
 //! Each seed runs twice at the same time, under two namespaces of one Zenoh router: the daemon in
-//! AsyncShield mode (re-projection + the embedded policy) and in Naive mode (the same daemon, packets taken as
-//! if made at their arrival). Both see the same world, the same VLA and the same network decisions. At the
+//! AsyncShield mode (re-projection + the embedded policy) and in its `no_temporal_alignment` mode (the same
+//! policy, packets taken as if made at their arrival: the paper's *w/o Temporal Alignment* ablation). Both
+//! see the same world, the same VLA and the same network decisions. They are named as `results/` names them
+//! (with the braking-distance governor on, the default, as "+ governor"). At the
 //! end it prints an outcome table and writes a trajectory PNG, one simulator MCAP per episode and the
 //! daemons' own flight recordings.
 //!
 //! ```text
-//! cargo run --example demo                      # 2 seeds of paper-eval-mixed, ~1 min
-//! cargo run --example demo -- --episodes 5 --profile jitter --no-governor --out out/jitter
+//! scripts/demo                                   # 2 seeds of paper-eval-mixed, ~1 min
+//! scripts/demo --episodes 5 --profile jitter --no-governor --out out/jitter
 //! ```
 
 use std::path::PathBuf;
@@ -20,6 +22,7 @@ use asyncshield::core::metrics::{EpisodeSummary, Outcome, aggregate};
 use asyncshield::daemon::config::Mode;
 use asyncshield::live::{self, LiveEpisode, LiveSettings, RobotSettings};
 use asyncshield::netem::Profile;
+use asyncshield::sim::baselines::MethodId;
 use asyncshield::sim::mcap_export::write_mcap_file;
 use asyncshield::sim::plot::write_grid;
 use asyncshield::sim::scenario::Scenario;
@@ -66,12 +69,27 @@ struct Args {
 /// Slowest physics rate, Hz.
 const PHYSICS_MIN_HZ: f64 = 40.0;
 
-const MODES: [Mode; 2] = [Mode::Asyncshield, Mode::Naive];
+const MODES: [Mode; 2] = [Mode::Asyncshield, Mode::NoTemporalAlignment];
 
-fn mode_name(mode: Mode) -> &'static str {
+/// The simulator's method that a daemon mode is: its names, for files and for tables.
+fn method(mode: Mode) -> MethodId {
     match mode {
-        Mode::Asyncshield => "asyncshield",
-        Mode::Naive => "naive",
+        Mode::Asyncshield => MethodId::AsyncShield,
+        Mode::NoTemporalAlignment => MethodId::NoTemporalAlignment,
+    }
+}
+
+/// Short name for namespaces, files and progress lines (the simulator's `--methods` name).
+fn mode_name(mode: Mode) -> &'static str {
+    method(mode).cli_name()
+}
+
+/// The name in tables and figures, exactly as `results/` names the method.
+fn mode_label(mode: Mode, governor: bool) -> String {
+    match (mode, governor) {
+        (Mode::Asyncshield, true) => MethodId::AsyncShieldGovernor.label().to_owned(),
+        (_, true) => format!("{} + governor", method(mode).label()),
+        (_, false) => method(mode).label().to_owned(),
     }
 }
 
@@ -121,8 +139,12 @@ fn main() -> anyhow::Result<()> {
         .build()?;
     let started = Instant::now();
     println!(
-        "AsyncShield demo: {} · network `{}` · {} seed(s) × {{asyncshield, naive}} · router {router}",
-        scenario.name, profile.description, args.episodes
+        "AsyncShield demo: {} · network `{}` · {} seed(s) × {{{}, {}}} · router {router}",
+        scenario.name,
+        profile.description,
+        args.episodes,
+        mode_label(MODES[0], !args.no_governor),
+        mode_label(MODES[1], !args.no_governor)
     );
     let episodes = runtime.block_on(async {
         let _router = live::open_router(&router).await?;
@@ -150,25 +172,28 @@ fn main() -> anyhow::Result<()> {
                 recordings: Some(args.out.join("recordings").join(mode_name(mode))),
                 startup_timeout: Duration::from_secs(20),
             };
-            let (shield, naive) = (settings(Mode::Asyncshield), settings(Mode::Naive));
+            let (shield, unaligned) = (
+                settings(Mode::Asyncshield),
+                settings(Mode::NoTemporalAlignment),
+            );
             let progress = |mode: Mode| {
                 let mut next_s = 10.0;
                 move |e: &asyncshield::sim::episode::Episode| {
                     let t = e.now().as_secs_f64();
                     if t >= next_s {
                         next_s += 10.0;
-                        println!("      {:<11} t = {t:>4.0} s", mode_name(mode));
+                        println!("      {:<21} t = {t:>4.0} s", mode_name(mode));
                     }
                 }
             };
             let (a, b) = tokio::join!(
                 live::run_episode(&shield, seed, progress(Mode::Asyncshield)),
-                live::run_episode(&naive, seed, progress(Mode::Naive)),
+                live::run_episode(&unaligned, seed, progress(Mode::NoTemporalAlignment)),
             );
             for result in [a, b] {
                 let e = result.with_context(|| format!("seed {seed}"))?;
                 println!(
-                    "      {:<11} {} · {} packets sent, {} delivered · mean latency {:.2} s",
+                    "      {:<21} {} · {} packets sent, {} delivered · mean latency {:.2} s",
                     mode_name(e.mode),
                     outcome_line(&e),
                     e.link.sent,
@@ -181,12 +206,12 @@ fn main() -> anyhow::Result<()> {
         anyhow::Ok(done)
     })?;
 
-    let table = outcome_table(&episodes);
+    let table = outcome_table(&episodes, !args.no_governor);
     println!("\n{table}");
     let mut traces = Vec::new();
     for e in &episodes {
         let mut trace = e.robot.trace.clone();
-        trace.method = format!("{} (live daemon)", mode_name(e.mode));
+        trace.method = format!("{} (live daemon)", mode_label(e.mode, !args.no_governor));
         let mcap = args
             .out
             .join(format!("seed{}-{}.mcap", e.seed, mode_name(e.mode)));
@@ -198,9 +223,11 @@ fn main() -> anyhow::Result<()> {
     let summary = args.out.join("summary.md");
     std::fs::write(&summary, format!("{table}\n"))?;
     println!(
-        "wrote {} (rows: seeds, columns: asyncshield | naive), {}, {} simulator MCAP file(s) and the daemons' \
+        "wrote {} (rows: seeds, columns: {} | {}), {}, {} simulator MCAP file(s) and the daemons' \
          recordings in {} · {:.0} s",
         png.display(),
+        mode_name(MODES[0]),
+        mode_name(MODES[1]),
         summary.display(),
         traces.len(),
         args.out.join("recordings").display(),
@@ -214,9 +241,9 @@ fn mean(values: &[f64]) -> Option<f64> {
 }
 
 /// SR, collisions, CTE, RER and packet latency per mode, as a Markdown table.
-fn outcome_table(episodes: &[LiveEpisode]) -> String {
+fn outcome_table(episodes: &[LiveEpisode], governor: bool) -> String {
     let mut out = String::from(
-        "| mode | episodes | SR % | collisions | time-outs | CTE m | RER % | mean packet latency s | packets delivered |\n\
+        "| method (daemon mode) | episodes | SR % | collisions | time-outs | CTE m | RER % | mean packet latency s | packets delivered |\n\
          |---|---|---|---|---|---|---|---|---|\n",
     );
     for mode in MODES {
@@ -234,8 +261,9 @@ fn outcome_table(episodes: &[LiveEpisode]) -> String {
             .iter()
             .fold((0, 0), |(s, d), e| (s + e.link.sent, d + e.link.delivered));
         out.push_str(&format!(
-            "| {} | {} | {:.0} | {} | {} | {:.3} | {:.2} | {} | {delivered}/{sent} |\n",
-            mode_name(mode),
+            "| {} (`{}`) | {} | {:.0} | {} | {} | {:.3} | {:.2} | {} | {delivered}/{sent} |\n",
+            mode_label(mode, governor),
+            mode.as_str(),
             m.episodes,
             m.success_rate_pct,
             count(Outcome::Collision),

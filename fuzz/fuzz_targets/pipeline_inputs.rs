@@ -88,7 +88,7 @@ enum ChassisKind {
 struct Setup {
     chassis: ChassisKind,
     embedded_model: bool,
-    naive: bool,
+    no_temporal_alignment: bool,
     stamped: bool,
     governor: bool,
     unobserved_zero: bool,
@@ -171,8 +171,8 @@ fn config(s: &Setup) -> Config {
         ChassisKind::Holonomic => Chassis::Holonomic(HolonomicLimits::default()),
         ChassisKind::Ackermann => Chassis::Ackermann(AckermannLimits::default()),
     };
-    c.control.mode = if s.naive {
-        Mode::Naive
+    c.control.mode = if s.no_temporal_alignment {
+        Mode::NoTemporalAlignment
     } else {
         Mode::Asyncshield
     };

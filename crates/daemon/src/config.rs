@@ -136,8 +136,20 @@ impl Default for KeysConfig {
 pub enum Mode {
     /// Re-project every packet from its anchor pose `T(t_a)` (the product).
     Asyncshield,
-    /// Baseline: take the packet as expressed in the robot frame at its *arrival* (ignores the latency).
-    Naive,
+    /// The ablation *w/o temporal alignment*: the same policy, fed each packet as if expressed in the robot
+    /// frame at its *arrival* (the latency ignored). Not the paper's Naive, which is pure pursuit on the
+    /// latest packet with no policy at all (the simulator's `naive`).
+    NoTemporalAlignment,
+}
+
+impl Mode {
+    /// The name in the TOML config and the status JSON.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Asyncshield => "asyncshield",
+            Self::NoTemporalAlignment => "no_temporal_alignment",
+        }
+    }
 }
 
 /// `[control]`: the fixed-rate loop.
@@ -146,7 +158,7 @@ pub enum Mode {
 pub struct ControlConfig {
     /// Loop rate; missed ticks are skipped, not bunched.
     pub rate_hz: f64,
-    /// Method: `asyncshield` or `naive`.
+    /// Method: `asyncshield` or `no_temporal_alignment`.
     pub mode: Mode,
     /// Publish `geometry_msgs/TwistStamped` instead of `Twist` on `cmd_vel`.
     pub cmd_vel_stamped: bool,
@@ -544,6 +556,17 @@ impl Config {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn modes_are_named_as_the_config_spells_them_and_the_old_naive_is_refused() {
+        for mode in [Mode::Asyncshield, Mode::NoTemporalAlignment] {
+            let text = format!("[control]\nmode = \"{}\"\n", mode.as_str());
+            assert_eq!(Config::from_toml(&text).unwrap().control.mode, mode);
+        }
+        // Renamed: `naive` was never the paper's Naive; the error names the modes there are.
+        let e = Config::from_toml("[control]\nmode = \"naive\"\n").unwrap_err();
+        assert!(e.to_string().contains("no_temporal_alignment"), "{e}");
+    }
 
     #[test]
     fn empty_file_is_the_default_and_round_trips_through_check_config() {

@@ -402,8 +402,8 @@ impl Pipeline {
             .collect();
         let anchor = match self.config.control.mode {
             Mode::Asyncshield => ros_stamp(&path.header)?,
-            // The baseline pretends the packet was made where the robot is now.
-            Mode::Naive => {
+            // The ablation pretends the packet was made where the robot is now.
+            Mode::NoTemporalAlignment => {
                 self.poses
                     .newest()
                     .ok_or(("no_odometry", "no odometry yet".to_owned()))?
@@ -832,7 +832,7 @@ mod tests {
             shield.dx_m.abs() < 1e-6 && (shield.dy_m + 0.2).abs() < 1e-6,
             "{shield:?}"
         );
-        let naive = run(Mode::Naive);
+        let naive = run(Mode::NoTemporalAlignment);
         assert!(
             (naive.dx_m - 0.2).abs() < 1e-6 && naive.dy_m.abs() < 1e-6,
             "{naive:?}"

@@ -78,7 +78,7 @@ pub struct Status {
     pub schema_version: u32,
     /// Current state.
     pub state: State,
-    /// `asyncshield` or `naive`.
+    /// `asyncshield` or `no_temporal_alignment`.
     pub mode: crate::config::Mode,
     /// Monotonic daemon time of this status, s since start.
     pub uptime_s: f64,
