@@ -134,7 +134,9 @@ pub fn draw_panel<DB: DrawingBackend>(
     let caption_pt =
         CAPTION_MAX_PT.min(f64::from(width_px) / (0.55 * caption.chars().count() as f64));
     let collided = trace.summary.outcome == Outcome::Collision;
-    let legend = legend_layout(collided, width_px);
+    // A live daemon's trace has no executed intents (the daemon keeps them): no legend entry for them then.
+    let executed_intents = trace.steps.iter().any(|s| !s.executed_intent.is_empty());
+    let legend = legend_layout(collided, executed_intents, width_px);
     let legend_px = legend.last().map_or(0, |e| e.y_px + LEGEND_ROW_PX / 2) as u32;
     let (map_area, legend_area) = area.split_vertically(height_px.saturating_sub(legend_px));
     let mut chart = ChartBuilder::on(&map_area)
@@ -266,11 +268,13 @@ struct LegendEntry {
     y_px: i32,
 }
 
-/// The legend's entries, wrapped into rows of `width_px`.
-fn legend_layout(collided: bool, width_px: u32) -> Vec<LegendEntry> {
-    let mut entries = vec![
-        (Glyph::Line(PATH_BLUE, 3), "executed path"),
-        (Glyph::Line(INTENT_RED, 1), "executed intent at arrival"),
+/// The legend's entries (the optional ones only when drawn), wrapped into rows of `width_px`.
+fn legend_layout(collided: bool, executed_intents: bool, width_px: u32) -> Vec<LegendEntry> {
+    let mut entries = vec![(Glyph::Line(PATH_BLUE, 3), "executed path")];
+    if executed_intents {
+        entries.push((Glyph::Line(INTENT_RED, 1), "executed intent at arrival"));
+    }
+    entries.extend([
         (
             Glyph::Line(GENERATED_GREY, 1),
             "generated intent (VLA at t_a)",
@@ -278,7 +282,7 @@ fn legend_layout(collided: bool, width_px: u32) -> Vec<LegendEntry> {
         (Glyph::Dot(PATH_BLUE), "start"),
         (Glyph::Cross(GREEN), "goal"),
         (Glyph::Line(DYNAMIC_FILL, 2), "moving obstacle, its track"),
-    ];
+    ]);
     if collided {
         entries.push((Glyph::Cross(BLACK), "collision"));
     }
