@@ -74,11 +74,9 @@ pub const EMBEDDED_POLICY: &[u8] = include_bytes!("../../../models/asyncshield.o
 #[derive(Debug, thiserror::Error)]
 #[non_exhaustive]
 pub enum PipelineError {
-    /// The model could not be loaded or does not satisfy the observation contract.
+    /// The model could not be loaded, does not satisfy the observation contract, or its metadata disagrees
+    /// with the runtime configuration (the [`LoadError`](asyncshield_core::policy::LoadError) says which).
     #[error("policy: {0}")]
-    Load(asyncshield_core::policy::LoadError),
-    /// The model's metadata disagrees with the runtime configuration.
-    #[error("policy does not fit this configuration: {0}")]
     Policy(#[from] asyncshield_core::policy::LoadError),
 }
 
@@ -160,13 +158,12 @@ impl Pipeline {
     /// contract either way), and builds the pipeline.
     ///
     /// # Errors
-    /// [`PipelineError::Load`] or as [`Pipeline::new`].
+    /// [`PipelineError::Policy`] when the model cannot be loaded, or as [`Pipeline::new`].
     pub fn from_config(config: &Config) -> Result<Self, PipelineError> {
         let policy = match &config.policy.file {
             Some(path) => OnnxPolicy::from_path(path),
             None => OnnxPolicy::from_bytes(EMBEDDED_POLICY),
-        }
-        .map_err(PipelineError::Load)?;
+        }?;
         let metadata = *policy.metadata();
         Self::new(config, Box::new(policy), &metadata)
     }
