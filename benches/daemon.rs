@@ -13,56 +13,39 @@
 
 mod on_cpu;
 
-use asyncshield::core::stamp::Stamp;
 use asyncshield::daemon::config::Config;
 use asyncshield::daemon::msg::{self, Message};
 use asyncshield::daemon::pipeline::{InputKind, Pipeline};
 use asyncshield::daemon::status::State;
+use asyncshield_testkit::cdr::{self, ROBOT_EPOCH_NS};
 use criterion::Criterion;
 use criterion::measurement::Measurement;
 use std::hint::black_box;
 
 const MS: i64 = 1_000_000;
-/// Robot-clock stamps (nanoseconds since the Unix epoch, as a real robot sends).
-const EPOCH_NS: i64 = 1_700_000_000_000_000_000;
 const MAX_LEN: usize = 1 << 20;
 const FIXTURE: &str = concat!(
     env!("CARGO_MANIFEST_DIR"),
     "/crates/daemon/tests/fixtures/lookahead_fixture.onnx"
 );
 
-fn header(stamp_ns: i64, frame: &str) -> msg::Header {
-    msg::Header::at(Stamp(EPOCH_NS + stamp_ns), frame).unwrap()
-}
-
 /// Odometry at `x` metres along a gentle arc (yaw 0.01 rad per metre).
 fn odom(stamp_ns: i64, x: f64) -> Vec<u8> {
-    msg::Odometry::planar(header(stamp_ns, "odom"), "base_link", x, 0.0, 0.01 * x).to_cdr()
+    cdr::odom(ROBOT_EPOCH_NS + stamp_ns, x, 0.0, 0.01 * x)
 }
 
 /// A full-turn 144-beam scan of a room with some structure, with intensities.
 fn scan(stamp_ns: i64) -> Vec<u8> {
-    let n = 144;
-    let inc = std::f32::consts::TAU / n as f32;
-    msg::LaserScan {
-        header: header(stamp_ns, "laser"),
-        angle_min: -std::f32::consts::PI,
-        angle_max: -std::f32::consts::PI + inc * (n - 1) as f32,
-        angle_increment: inc,
-        scan_time: 0.05,
-        range_min: 0.05,
-        range_max: 10.0,
-        ranges: (0..n).map(|i| 1.5 + (i % 13) as f32 * 0.25).collect(),
-        intensities: vec![100.0; n],
-        ..Default::default()
-    }
-    .to_cdr()
+    let ranges: Vec<f32> = (0..144).map(|i| 1.5 + (i % 13) as f32 * 0.25).collect();
+    let mut scan = cdr::laser_scan(ROBOT_EPOCH_NS + stamp_ns, &ranges);
+    scan.intensities = vec![100.0; ranges.len()];
+    scan.to_cdr()
 }
 
 /// A 12-pose packet curving left, anchored at `anchor_ns`.
 fn path(anchor_ns: i64) -> Vec<u8> {
     let points = (1..=12).map(|i| (0.25 * f64::from(i), 0.02 * f64::from(i * i)));
-    msg::Path::planar(header(anchor_ns, "base_link"), points).to_cdr()
+    cdr::path(ROBOT_EPOCH_NS + anchor_ns, points)
 }
 
 /// A pipeline in `tracking`: 2 s of 50 Hz odometry, one scan, one packet anchored 0.6 s back.

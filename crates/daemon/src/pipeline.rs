@@ -10,20 +10,20 @@
 //! while decelerating after the intent timeout (it only ever slows down).
 
 use crate::config::{Config, Mode};
-use crate::msg::{self, Message};
+use crate::msg::{self, CdrError, Message};
 use crate::status::{InputAges, LoopTiming, Rejections, STATUS_SCHEMA_VERSION, State, Status};
 use crate::timeline::{Timeline, TimelineConfig, Verdict};
 use asyncshield_core::controller::{Command, Controller, Twist};
 use asyncshield_core::governor::govern;
 use asyncshield_core::intent::{IntentConfig, IntentTracker, PacketRejected};
-use asyncshield_core::math::{Point, Pose, pose, yaw_from_quaternion};
+use asyncshield_core::math::{Point, Pose, QuaternionError, pose, yaw_from_quaternion};
 use asyncshield_core::observation::{
     LidarBinner, LidarBins, MotionState, ObservationConfig, observation,
 };
 use asyncshield_core::policy::{ModelMetadata, OnnxPolicy, Policy, Subgoal};
 use asyncshield_core::pose_buffer::{InsertError, LookupError, PoseBuffer, PoseBufferConfig};
 use asyncshield_core::scan::{LaserScan, ScanError};
-use asyncshield_core::stamp::{Stamp, StampDelta};
+use asyncshield_core::stamp::{Stamp, StampDelta, StampError};
 use std::collections::BTreeMap;
 
 /// Nanoseconds on the daemon's monotonic clock (time since the runtime started; virtual in replay/tests).
@@ -240,10 +240,12 @@ impl Pipeline {
             InputKind::Scan => self.on_scan(arrival, payload),
             InputKind::Intent => self.on_intent(arrival, payload),
         };
-        if let Err((reason, detail)) = result {
+        if let Err(rejected) = result {
+            let reason = rejected.reason();
             self.count(kind.as_str(), reason);
+            // The detail is formatted only when it is logged: a flood of bad messages costs a counter each.
             if self.warnings.allow((kind.as_str(), reason), arrival) {
-                tracing::warn!(input = kind.as_str(), reason, %detail, "rejected input");
+                tracing::warn!(input = kind.as_str(), reason, detail = %rejected, "rejected input");
             }
         }
     }
@@ -252,46 +254,30 @@ impl Pipeline {
         self.config.input.max_payload_bytes
     }
 
-    fn on_odometry(
-        &mut self,
-        arrival: MonoNs,
-        payload: &[u8],
-    ) -> Result<(), (&'static str, String)> {
-        let odom = msg::Odometry::from_cdr(payload, self.max_len())
-            .map_err(|e| ("decode", e.to_string()))?;
+    fn on_odometry(&mut self, arrival: MonoNs, payload: &[u8]) -> Result<(), Rejected> {
+        let odom = msg::Odometry::from_cdr(payload, self.max_len()).map_err(Rejected::Decode)?;
         let stamp = ros_stamp(&odom.header)?;
         let p = &odom.pose.pose;
         let q = &p.orientation;
         let yaw = yaw_from_quaternion(q.x, q.y, q.z, q.w, &Default::default())
-            .map_err(|e| ("bad_orientation", e.to_string()))?;
+            .map_err(Rejected::BadOrientation)?;
         let position = [p.position.x, p.position.y, p.position.z];
         if position.iter().any(|c| !c.is_finite()) {
-            return Err(("non_finite", format!("position {position:?} at {stamp}")));
+            return Err(Rejected::NonFinitePosition { position, stamp });
         }
         let bound = self.config.input.max_odom_position_m;
         if position.iter().any(|c| c.abs() > bound) {
-            return Err((
-                "out_of_range",
-                format!("position {position:?} beyond input.max_odom_position_m = {bound}"),
-            ));
+            return Err(Rejected::PositionOutOfRange { position, bound });
         }
         let sample = pose(p.position.x, p.position.y, yaw);
         match self.timeline.judge(stamp, arrival, sample) {
             Verdict::Accept => self.insert_pose(stamp, sample)?,
             Verdict::Held => {
                 let newest = self.timeline.newest().unwrap_or_default();
-                return Err((
-                    "time_jump",
-                    format!(
-                        "stamp {stamp} is off the timeline (newest {newest}): held until confirmed"
-                    ),
-                ));
+                return Err(Rejected::OffTimeline { stamp, newest });
             }
             Verdict::Repeated => {
-                return Err((
-                    "duplicate",
-                    format!("stamp {stamp} repeated off the timeline"),
-                ));
+                return Err(Rejected::RepeatedOffTimeline { stamp });
             }
             Verdict::Jump(samples) => {
                 // Confirmed by consecutive samples: the odometry clock really restarted or jumped, and the
@@ -323,15 +309,12 @@ impl Pipeline {
         Ok(())
     }
 
-    fn insert_pose(&mut self, stamp: Stamp, sample: Pose) -> Result<(), (&'static str, String)> {
+    fn insert_pose(&mut self, stamp: Stamp, sample: Pose) -> Result<(), Rejected> {
         match self.poses.insert(stamp, sample) {
             // The timeline keeps samples within `backward_jump_reset_s` of the newest, so the buffer's own
             // reset (same threshold) cannot fire; were it to, the history is already consistent again.
             Ok(_) => Ok(()),
-            Err(e @ InsertError::NonFinite { .. }) => Err(("non_finite", e.to_string())),
-            Err(e @ InsertError::TooOld { .. }) => Err(("too_old", e.to_string())),
-            Err(e @ InsertError::Duplicate { .. }) => Err(("duplicate", e.to_string())),
-            Err(e) => Err(("rejected", e.to_string())),
+            Err(e) => Err(Rejected::Insert(e)),
         }
     }
 
@@ -344,20 +327,15 @@ impl Pipeline {
             .or_default() += 1;
     }
 
-    fn on_scan(&mut self, arrival: MonoNs, payload: &[u8]) -> Result<(), (&'static str, String)> {
-        let scan = msg::LaserScan::from_cdr(payload, self.max_len())
-            .map_err(|e| ("decode", e.to_string()))?;
+    fn on_scan(&mut self, arrival: MonoNs, payload: &[u8]) -> Result<(), Rejected> {
+        let scan = msg::LaserScan::from_cdr(payload, self.max_len()).map_err(Rejected::Decode)?;
         // Unused beyond validation (staleness is by arrival), but a bad stamp marks a broken sender.
         ros_stamp(&scan.header)?;
         if !scan.intensities.is_empty() && scan.intensities.len() != scan.ranges.len() {
-            return Err((
-                "length_mismatch",
-                format!(
-                    "{} intensities for {} ranges",
-                    scan.intensities.len(),
-                    scan.ranges.len()
-                ),
-            ));
+            return Err(Rejected::IntensityCount {
+                intensities: scan.intensities.len(),
+                ranges: scan.ranges.len(),
+            });
         }
         let view = LaserScan {
             angle_min_rad: scan.angle_min,
@@ -377,7 +355,7 @@ impl Pipeline {
             .and_then(|()| view.hit_points_in_base(&mut points));
         if let Err(e) = result {
             self.spare_points = points;
-            return Err((scan_reason(&e), e.to_string()));
+            return Err(Rejected::Scan(e));
         }
         if let Some(previous) = self.scan.replace(ScanSample {
             arrival,
@@ -389,9 +367,8 @@ impl Pipeline {
         Ok(())
     }
 
-    fn on_intent(&mut self, arrival: MonoNs, payload: &[u8]) -> Result<(), (&'static str, String)> {
-        let path =
-            msg::Path::from_cdr(payload, self.max_len()).map_err(|e| ("decode", e.to_string()))?;
+    fn on_intent(&mut self, arrival: MonoNs, payload: &[u8]) -> Result<(), Rejected> {
+        let path = msg::Path::from_cdr(payload, self.max_len()).map_err(Rejected::Decode)?;
         let waypoints: Vec<Point> = path
             .poses
             .iter()
@@ -400,16 +377,11 @@ impl Pipeline {
         let anchor = match self.config.control.mode {
             Mode::Asyncshield => ros_stamp(&path.header)?,
             // The ablation pretends the packet was made where the robot is now.
-            Mode::NoTemporalAlignment => {
-                self.poses
-                    .newest()
-                    .ok_or(("no_odometry", "no odometry yet".to_owned()))?
-                    .0
-            }
+            Mode::NoTemporalAlignment => self.poses.newest().ok_or(Rejected::NoOdometry)?.0,
         };
         self.tracker
             .offer(anchor, &waypoints, &self.poses)
-            .map_err(|e| (packet_reason(&e), e.to_string()))?;
+            .map_err(Rejected::Packet)?;
         self.intent_arrival = Some(arrival);
         self.packets_adopted += 1;
         Ok(())
@@ -617,33 +589,80 @@ enum Decision {
     Follow(Subgoal),
 }
 
-fn ros_stamp(header: &msg::Header) -> Result<Stamp, (&'static str, String)> {
-    Stamp::from_ros(header.stamp.sec, header.stamp.nanosec)
-        .map_err(|e| ("bad_stamp", e.to_string()))
+fn ros_stamp(header: &msg::Header) -> Result<Stamp, Rejected> {
+    Stamp::from_ros(header.stamp.sec, header.stamp.nanosec).map_err(Rejected::BadStamp)
 }
 
-fn scan_reason(e: &ScanError) -> &'static str {
-    match e {
-        ScanError::NonFiniteGeometry => "non_finite_geometry",
-        ScanError::BadIncrement { .. } => "bad_increment",
-        ScanError::BadRangeLimits { .. } => "bad_range_limits",
-        ScanError::LengthMismatch { .. } => "length_mismatch",
-        ScanError::TooManyBeams { .. } => "too_many_beams",
-        _ => "invalid_geometry",
-    }
+/// Why an input was rejected, with what was wrong. [`Rejected::reason`] is its status counter (under the
+/// input's name); the message is formatted only for a (rate-limited) warning.
+#[derive(Debug, thiserror::Error)]
+enum Rejected {
+    #[error("{0}")]
+    Decode(CdrError),
+    #[error("{0}")]
+    BadStamp(StampError),
+    #[error("{0}")]
+    BadOrientation(QuaternionError),
+    #[error("position {position:?} at {stamp}")]
+    NonFinitePosition { position: [f64; 3], stamp: Stamp },
+    #[error("position {position:?} beyond input.max_odom_position_m = {bound}")]
+    PositionOutOfRange { position: [f64; 3], bound: f64 },
+    #[error("stamp {stamp} is off the timeline (newest {newest}): held until confirmed")]
+    OffTimeline { stamp: Stamp, newest: Stamp },
+    #[error("stamp {stamp} repeated off the timeline")]
+    RepeatedOffTimeline { stamp: Stamp },
+    #[error("{0}")]
+    Insert(InsertError),
+    #[error("{intensities} intensities for {ranges} ranges")]
+    IntensityCount { intensities: usize, ranges: usize },
+    #[error("{0}")]
+    Scan(ScanError),
+    #[error("no odometry yet")]
+    NoOdometry,
+    #[error("{0}")]
+    Packet(PacketRejected),
 }
 
-fn packet_reason(e: &PacketRejected) -> &'static str {
-    match e {
-        PacketRejected::Empty => "empty",
-        PacketRejected::NonFinite { .. } => "non_finite",
-        PacketRejected::OutOfRange { .. } => "out_of_range",
-        PacketRejected::TooManyWaypoints { .. } => "too_many_points",
-        PacketRejected::OlderAnchor { .. } => "older_anchor",
-        PacketRejected::AnchorLookup(LookupError::Empty) => "no_odometry",
-        PacketRejected::AnchorLookup(LookupError::TooOld { .. }) => "anchor_too_old",
-        PacketRejected::AnchorLookup(LookupError::InFuture { .. }) => "anchor_in_future",
-        _ => "rejected",
+impl Rejected {
+    /// The status counter's name (`rejected.<input>.<reason>`, documented in the README).
+    fn reason(&self) -> &'static str {
+        match self {
+            Self::Decode(_) => "decode",
+            Self::BadStamp(_) => "bad_stamp",
+            Self::BadOrientation(_) => "bad_orientation",
+            Self::NonFinitePosition { .. } | Self::Insert(InsertError::NonFinite { .. }) => {
+                "non_finite"
+            }
+            Self::PositionOutOfRange { .. } => "out_of_range",
+            Self::OffTimeline { .. } => "time_jump",
+            Self::RepeatedOffTimeline { .. } | Self::Insert(InsertError::Duplicate { .. }) => {
+                "duplicate"
+            }
+            Self::Insert(InsertError::TooOld { .. }) => "too_old",
+            Self::IntensityCount { .. } | Self::Scan(ScanError::LengthMismatch { .. }) => {
+                "length_mismatch"
+            }
+            Self::Scan(ScanError::NonFiniteGeometry) => "non_finite_geometry",
+            Self::Scan(ScanError::BadIncrement { .. }) => "bad_increment",
+            Self::Scan(ScanError::BadRangeLimits { .. }) => "bad_range_limits",
+            Self::Scan(ScanError::TooManyBeams { .. }) => "too_many_beams",
+            Self::Scan(_) => "invalid_geometry",
+            Self::NoOdometry | Self::Packet(PacketRejected::AnchorLookup(LookupError::Empty)) => {
+                "no_odometry"
+            }
+            Self::Packet(PacketRejected::Empty) => "empty",
+            Self::Packet(PacketRejected::NonFinite { .. }) => "non_finite",
+            Self::Packet(PacketRejected::OutOfRange { .. }) => "out_of_range",
+            Self::Packet(PacketRejected::TooManyWaypoints { .. }) => "too_many_points",
+            Self::Packet(PacketRejected::OlderAnchor { .. }) => "older_anchor",
+            Self::Packet(PacketRejected::AnchorLookup(LookupError::TooOld { .. })) => {
+                "anchor_too_old"
+            }
+            Self::Packet(PacketRejected::AnchorLookup(LookupError::InFuture { .. })) => {
+                "anchor_in_future"
+            }
+            Self::Insert(_) | Self::Packet(_) => "rejected",
+        }
     }
 }
 
