@@ -1,5 +1,9 @@
 //! The paper's published numbers (AsyncShield, arXiv 2604.24086, Tables I–III), the reference our tables are
-//! printed beside. One place, copied verbatim from `asyncshield.tex`; nothing here is computed.
+//! printed beside. They are data, in `paper.toml` beside this file (copied verbatim from `asyncshield.tex`;
+//! nothing there is computed); this module reads it.
+
+use std::collections::BTreeMap;
+use std::sync::LazyLock;
 
 use crate::baselines::MethodId;
 
@@ -27,184 +31,147 @@ pub struct PaperRow {
     pub ttg_s: Option<f64>,
 }
 
-const fn main(sr_pct: f64, cte_m: f64, rer_pct: f64, ttg_s: f64) -> PaperRow {
-    PaperRow {
-        sr_pct,
-        cte_m: Some(cte_m),
-        rer_pct,
-        ttg_s: Some(ttg_s),
-    }
+/// The published numbers, from `paper.toml` next to this file (see its header).
+struct Paper {
+    episodes: u64,
+    shared_successes: BTreeMap<String, usize>,
+    rows: Vec<(Table, String, MethodId, PaperRow)>,
 }
 
-const fn ablation(sr_pct: f64, cte_m: f64, rer_pct: f64) -> PaperRow {
-    PaperRow {
-        sr_pct,
-        cte_m: Some(cte_m),
-        rer_pct,
-        ttg_s: None,
-    }
+/// `paper.toml` as written: one array of rows per table.
+#[derive(serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct PaperFile {
+    episodes: u64,
+    shared_successes: BTreeMap<String, usize>,
+    main: Vec<FileRow>,
+    ablation: Vec<FileRow>,
+    cross_embodiment: Vec<FileRow>,
 }
 
-const fn embodiment(sr_pct: f64, rer_pct: f64) -> PaperRow {
-    PaperRow {
-        sr_pct,
-        cte_m: None,
-        rer_pct,
-        ttg_s: None,
-    }
+#[derive(serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct FileRow {
+    scenario: String,
+    method: String,
+    sr_pct: f64,
+    cte_m: Option<f64>,
+    rer_pct: f64,
+    ttg_s: Option<f64>,
 }
 
-/// Every published number: table, scenario preset, method, row. "Ideal (Fast Update)" is
-/// `paper-eval-ideal`, "Non-ideal (Mixed Degradation)" is `paper-eval-mixed`; Table III ran the mixed profile.
-pub const REFERENCE: [(Table, &str, MethodId, PaperRow); 20] = [
-    (
-        Table::Main,
-        "paper-eval-ideal",
-        MethodId::AsyncShield,
-        main(80.0, 0.717, 1.2, 8.87),
-    ),
-    (
-        Table::Main,
-        "paper-eval-ideal",
-        MethodId::A2c2,
-        main(56.7, 0.937, 1.5, 8.41),
-    ),
-    (
-        Table::Main,
-        "paper-eval-ideal",
-        MethodId::Rtc,
-        main(40.0, 0.673, 3.0, 8.18),
-    ),
-    (
-        Table::Main,
-        "paper-eval-ideal",
-        MethodId::Naive,
-        main(20.0, 1.175, 5.2, 7.92),
-    ),
-    (
-        Table::Main,
-        "paper-eval-mixed",
-        MethodId::AsyncShield,
-        main(76.7, 0.725, 1.3, 9.29),
-    ),
-    (
-        Table::Main,
-        "paper-eval-mixed",
-        MethodId::A2c2,
-        main(43.3, 1.146, 1.7, 9.64),
-    ),
-    (
-        Table::Main,
-        "paper-eval-mixed",
-        MethodId::Rtc,
-        main(30.0, 1.178, 4.0, 9.81),
-    ),
-    (
-        Table::Main,
-        "paper-eval-mixed",
-        MethodId::Naive,
-        main(16.7, 1.272, 5.5, 10.25),
-    ),
-    (
-        Table::Ablation,
-        "paper-eval-ideal",
-        MethodId::AsyncShield,
-        ablation(80.0, 0.717, 1.2),
-    ),
-    (
-        Table::Ablation,
-        "paper-eval-ideal",
-        MethodId::NoTemporalAlignment,
-        ablation(53.3, 0.915, 1.6),
-    ),
-    (
-        Table::Ablation,
-        "paper-eval-ideal",
-        MethodId::NoRlAdapter,
-        ablation(66.7, 1.232, 1.3),
-    ),
-    (
-        Table::Ablation,
-        "paper-eval-ideal",
-        MethodId::NoSafety,
-        ablation(40.0, 0.681, 4.2),
-    ),
-    (
-        Table::Ablation,
-        "paper-eval-mixed",
-        MethodId::AsyncShield,
-        ablation(76.7, 0.725, 1.3),
-    ),
-    (
-        Table::Ablation,
-        "paper-eval-mixed",
-        MethodId::NoTemporalAlignment,
-        ablation(36.7, 1.194, 3.6),
-    ),
-    (
-        Table::Ablation,
-        "paper-eval-mixed",
-        MethodId::NoRlAdapter,
-        ablation(53.3, 1.443, 1.4),
-    ),
-    (
-        Table::Ablation,
-        "paper-eval-mixed",
-        MethodId::NoSafety,
-        ablation(23.3, 0.692, 4.7),
-    ),
-    (
-        Table::CrossEmbodiment,
-        "paper-eval-doggo-a",
-        MethodId::AsyncShield,
-        embodiment(78.0, 1.25),
-    ),
-    (
-        Table::CrossEmbodiment,
-        "paper-eval-doggo-b",
-        MethodId::AsyncShield,
-        embodiment(76.0, 1.31),
-    ),
-    (
-        Table::CrossEmbodiment,
-        "paper-eval-racecar-a",
-        MethodId::AsyncShield,
-        embodiment(79.0, 1.20),
-    ),
-    (
-        Table::CrossEmbodiment,
-        "paper-eval-racecar-b",
-        MethodId::AsyncShield,
-        embodiment(76.0, 1.29),
-    ),
-];
+fn parse(text: &str) -> Result<Paper, String> {
+    let file: PaperFile = toml::from_str(text).map_err(|e| e.to_string())?;
+    let mut rows = Vec::new();
+    for (table, file_rows) in [
+        (Table::Main, file.main),
+        (Table::Ablation, file.ablation),
+        (Table::CrossEmbodiment, file.cross_embodiment),
+    ] {
+        for r in file_rows {
+            let method: MethodId = r.method.parse().map_err(|e| format!("{e}"))?;
+            let row = PaperRow {
+                sr_pct: r.sr_pct,
+                cte_m: r.cte_m,
+                rer_pct: r.rer_pct,
+                ttg_s: r.ttg_s,
+            };
+            rows.push((table, r.scenario, method, row));
+        }
+    }
+    Ok(Paper {
+        episodes: file.episodes,
+        shared_successes: file.shared_successes,
+        rows,
+    })
+}
 
-/// Size of the paper's shared-success set (Table I caption), per scenario.
-pub const SHARED_SUCCESSES: [(&str, usize); 2] =
-    [("paper-eval-ideal", 120), ("paper-eval-mixed", 100)];
+/// Parsed once; the file is compiled in, and a test proves it parses.
+static PAPER: LazyLock<Paper> = LazyLock::new(|| {
+    parse(include_str!("paper.toml")).expect("crates/sim/src/paper.toml parses (tested)")
+});
 
 /// Episodes per method and profile in the paper.
-pub const EPISODES: u64 = 600;
+pub fn episodes() -> u64 {
+    PAPER.episodes
+}
 
 /// The published row for `method` on `scenario` in `table`, if there is one.
 pub fn reference(table: Table, scenario: &str, method: MethodId) -> Option<PaperRow> {
-    REFERENCE
+    PAPER
+        .rows
         .iter()
-        .find(|(t, s, m, _)| *t == table && *s == scenario && *m == method)
+        .find(|(t, s, m, _)| *t == table && s == scenario && *m == method)
         .map(|(.., row)| *row)
 }
 
 /// Whether `scenario` is one of Table III's embodiments.
 pub fn is_cross_embodiment(scenario: &str) -> bool {
-    REFERENCE
+    PAPER
+        .rows
         .iter()
-        .any(|(t, s, ..)| *t == Table::CrossEmbodiment && *s == scenario)
+        .any(|(t, s, ..)| *t == Table::CrossEmbodiment && s == scenario)
 }
 
 /// The paper's shared-success set size on `scenario`.
 pub fn shared_successes(scenario: &str) -> Option<usize> {
-    SHARED_SUCCESSES
-        .iter()
-        .find(|(s, _)| *s == scenario)
-        .map(|(_, n)| *n)
+    PAPER.shared_successes.get(scenario).copied()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_published_numbers_parse_and_read_as_the_paper_prints_them() {
+        let paper = parse(include_str!("paper.toml")).unwrap();
+        let count = |t: Table| paper.rows.iter().filter(|r| r.0 == t).count();
+        assert_eq!(
+            (
+                count(Table::Main),
+                count(Table::Ablation),
+                count(Table::CrossEmbodiment)
+            ),
+            (8, 8, 4)
+        );
+        assert_eq!(episodes(), 600);
+        assert_eq!(shared_successes("paper-eval-mixed"), Some(100));
+        let full = reference(Table::Main, "paper-eval-ideal", MethodId::AsyncShield).unwrap();
+        assert_eq!(
+            (full.sr_pct, full.cte_m, full.rer_pct, full.ttg_s),
+            (80.0, Some(0.717), 1.2, Some(8.87))
+        );
+        let dwa = reference(Table::Ablation, "paper-eval-mixed", MethodId::NoRlAdapter).unwrap();
+        assert_eq!(
+            (dwa.sr_pct, dwa.cte_m, dwa.ttg_s),
+            (53.3, Some(1.443), None)
+        );
+        let racecar = reference(
+            Table::CrossEmbodiment,
+            "paper-eval-racecar-b",
+            MethodId::AsyncShield,
+        );
+        assert_eq!(
+            racecar.map(|r| (r.sr_pct, r.cte_m, r.rer_pct)),
+            Some((76.0, None, 1.29))
+        );
+        assert!(
+            is_cross_embodiment("paper-eval-doggo-a") && !is_cross_embodiment("paper-eval-mixed")
+        );
+        assert_eq!(
+            reference(Table::Main, "paper-eval-ideal", MethodId::Oracle),
+            None
+        );
+    }
+
+    #[test]
+    fn a_misspelt_key_or_method_is_an_error_naming_it() {
+        let text = include_str!("paper.toml");
+        let e = parse(&text.replacen("sr_pct", "sr", 1)).err().unwrap();
+        assert!(e.contains("sr"), "{e}");
+        let e = parse(&text.replacen("\"a2c2\"", "\"a2c3\"", 1))
+            .err()
+            .unwrap();
+        assert!(e.contains("a2c3"), "{e}");
+    }
 }

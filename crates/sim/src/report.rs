@@ -446,7 +446,7 @@ impl Report {
                 Some((n, paper)) => {
                     let _ = write!(md, " {} {n}/{}", c.scenario, c.episodes);
                     if let Some(p) = paper {
-                        let _ = write!(md, " (paper {p}/{})", paper::EPISODES);
+                        let _ = write!(md, " (paper {p}/{})", paper::episodes());
                     }
                     md += ";";
                 }
