@@ -2,35 +2,19 @@
 the simulated robot (examples/sim_robot, which hosts the Zenoh router) and the `asyncshield` daemon binary,
 three processes on loopback. In an empty map its straight-line "VLA" must bring the robot to the goal.
 
-The binaries are the debug builds in $CARGO_TARGET_DIR (scripts/test-all builds them before pytest runs).
+The binaries are the debug builds in $CARGO_TARGET_DIR (kit.py).
 """
 
 import json
-import os
 import re
-import socket
 import subprocess
 import sys
-from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[2]
-TARGET = Path(os.environ.get("CARGO_TARGET_DIR", ROOT / "target")) / "debug"
-
-
-def binary(path):
-    exe = TARGET / path
-    assert exe.exists(), f"{exe} is missing: build it with scripts/test-all (or cargo build --example sim_robot; cargo build -p asyncshield-daemon)"
-    return str(exe)
-
-
-def free_endpoint():
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
+from kit import ROOT, binary, free_port
 
 
 def test_python_cloud_client_brings_the_robot_to_its_goal_through_the_daemon(tmp_path):
-    endpoint = free_endpoint()
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
     config, summary = tmp_path / "robot.toml", tmp_path / "summary.jsonl"
     # Episode 2: its goal is 1.09 m from the nearest wall. Next to a wall the adapter keeps its clearance and
     # creeps the last decimetres (episode 1's goal, 0.67 m from a wall, timed out in about one run in six).

@@ -25,18 +25,11 @@ import pytest
 import zenoh
 from rosbags.typesys import Stores, get_typestore
 
-ROOT = Path(__file__).resolve().parents[2]
-TARGET = Path(os.environ.get("CARGO_TARGET_DIR", ROOT / "target")) / "debug"
-BIN = os.environ.get("ASYNCSHIELD_BIN", str(TARGET / "asyncshield"))
+from kit import binary, free_port
+
 TYPES = get_typestore(Stores.ROS2_HUMBLE)
 T = TYPES.types
 NS = 1_000_000_000
-
-
-def free_port():
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def wait_listening(port, timeout_s=15.0):
@@ -177,8 +170,8 @@ class Daemon:
     def __init__(self, tmp_path, *args):
         self.log_path = tmp_path / f"daemon-{time.monotonic_ns()}.log"
         self.log = open(self.log_path, "w")
-        assert Path(BIN).exists(), f"{BIN} is missing: build it with scripts/test-all (or cargo build -p asyncshield-daemon)"
-        self.proc = subprocess.Popen([BIN, "run", *args], stderr=self.log, stdout=subprocess.DEVNULL,
+        exe = os.environ.get("ASYNCSHIELD_BIN") or binary("asyncshield")
+        self.proc = subprocess.Popen([exe, "run", *args], stderr=self.log, stdout=subprocess.DEVNULL,
                                      env={**os.environ, "RUST_LOG": "info"})
 
     def text(self):

@@ -51,15 +51,13 @@ def free_port():
 
 
 def daemon_config(tmp_path, stamped):
-    """deploy/asyncshield.toml as shipped, with only the embedded model instead of /etc's file (and the
-    TwistStamped switch when asked): the test runs the configuration a robot gets."""
+    """deploy/asyncshield.toml as shipped (it runs the embedded model), with the TwistStamped switch when
+    asked: the test runs the configuration a robot gets."""
     text = DAEMON_CONFIG.read_text()
-    edits = [('file = "/etc/asyncshield/policy.onnx"', '# file: the embedded adapter')]
     if stamped:
-        edits.append(("cmd_vel_stamped = false", "cmd_vel_stamped = true"))
-    for old, new in edits:
+        old = "cmd_vel_stamped = false"
         assert text.count(old) == 1, f"deploy/asyncshield.toml no longer has {old!r}"
-        text = text.replace(old, new)
+        text = text.replace(old, "cmd_vel_stamped = true")
     path = tmp_path / ("asyncshield-stamped.toml" if stamped else "asyncshield.toml")
     path.write_text(text)
     return path

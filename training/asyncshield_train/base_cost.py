@@ -10,6 +10,7 @@ import argparse
 
 import numpy as np
 
+from .config import ModelConfig
 from .envs import make_vec_env
 from .networks import LOOKAHEAD_TARGET_INDEX, subgoal
 
@@ -24,9 +25,10 @@ def main(argv: list[str] | None = None) -> None:
     env = make_vec_env(args.scenario, args.num_envs, threads=1)
     obs = env.reset(args.seed)
     zero = np.zeros((args.num_envs, env.act_dim), np.float32)
+    correction_max_m = np.float32(ModelConfig().correction_max_m)  # irrelevant to a zero correction
     episodes = []
     while len(episodes) < args.episodes:
-        action = subgoal(zero, obs, np.float32(env.subgoal_max_m), LOOKAHEAD_TARGET_INDEX, np.float32(2.0))
+        action = subgoal(zero, obs, np.float32(env.subgoal_max_m), LOOKAHEAD_TARGET_INDEX, correction_max_m)
         obs, _, _, _, _, info = env.step(action.astype(np.float32))
         for i in np.nonzero(info["episode_done"])[0]:
             episodes.append((info["episode_return"][i], info["episode_cost"][i], info["success"][i], info["collision"][i]))
