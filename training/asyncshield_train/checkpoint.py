@@ -14,6 +14,7 @@ import jax.numpy as jnp
 
 
 def save(path: Path, state: dict) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(".tmp")
     with open(tmp, "wb") as f:
         pickle.dump(jax.device_get(state), f, protocol=pickle.HIGHEST_PROTOCOL)

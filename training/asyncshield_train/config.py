@@ -20,6 +20,9 @@ class RunConfig:
     num_envs: int = 16
     steps_per_epoch: int = 20_000
     checkpoint_every_epochs: int = 5
+    # Every this many epochs the deployable policy is also kept as snapshots/policy_e<epoch>.pkl (0: never),
+    # for model selection on validation seeds (`asyncshield_train.select`).
+    snapshot_every_epochs: int = 0
     # Training wall-time budget, s (0: none). The run stops after the epoch that crosses it, and the actor's
     # learning rate decays over whichever of `total_steps` and this budget runs out first.
     max_wall_s: float = 0.0
@@ -43,6 +46,8 @@ class ModelConfig:
     # Radius of the residual's correction disc, m (the radial tanh squash's R). Twice the sub-goal disc:
     # every sub-goal is then reachable from any look-ahead point (see networks.subgoal).
     correction_max_m: float = 2.0
+    # Average the actor with its mirror image (networks.actor_mean), so it cannot prefer a side.
+    mirror_symmetric: bool = False
 
 
 @dataclass

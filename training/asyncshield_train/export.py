@@ -1,7 +1,8 @@
 """ONNX export of the deterministic adapter: `obs f32[1,160]` in, `subgoal f32[1,2]` metres out.
 
-The graph holds the whole deployed function — `squash(MLP(clip((obs − mean)/std, ±clip)))` (added to the
-observation's last look-ahead point and clipped to the sub-goal disc for residual policies), with the radial
+The graph holds the whole deployed function — `squash(MLP(clip((obs − mean)/std, ±clip)))` (the MLP averaged
+with its mirror image for mirror-symmetric actors; added to the observation's last look-ahead point and
+clipped to the sub-goal disc for residual policies), with the radial
 tanh squash of `networks.squash` and the scaling to metres — so the contract is physical units (DESIGN §4.3),
 plus the `asyncshield.*` metadata the core loader checks.
 
@@ -20,7 +21,7 @@ import onnx
 from onnx import TensorProto, helper, numpy_helper
 
 from . import checkpoint
-from .networks import SQUASH_EPS, deterministic_subgoal
+from .networks import ACTION_MIRROR_SIGNS, OBS_MIRROR_INDEX, OBS_MIRROR_SIGN, SQUASH_EPS, deterministic_subgoal
 
 OPSET = 17
 IR_VERSION = 8
@@ -38,6 +39,19 @@ def smooth_norm_nodes(x: str, out: str) -> list:
         helper.make_node("Add", [f"{out}_sq_sum", "eps_sq"], [f"{out}_sq_sum_eps"]),
         helper.make_node("Sqrt", [f"{out}_sq_sum_eps"], [out]),
     ]
+
+
+def mlp_nodes(layers: list, activation: str, x: str, prefix: str) -> tuple[list, str]:
+    """`networks.mlp` of `x` (weights in the `w{i}` / `b{i}` initialisers); returns the nodes and the output."""
+    nodes, h = [], x
+    for i in range(len(layers)):
+        nodes.append(helper.make_node("MatMul", [h, f"w{i}"], [f"{prefix}mm{i}"]))
+        nodes.append(helper.make_node("Add", [f"{prefix}mm{i}", f"b{i}"], [f"{prefix}z{i}"]))
+        h = f"{prefix}z{i}"
+        if i < len(layers) - 1:
+            nodes.append(helper.make_node(ACTIVATION_OPS[activation], [h], [f"{prefix}h{i + 1}"]))
+            h = f"{prefix}h{i + 1}"
+    return nodes, h
 
 
 def correction_radius_m(bundle: dict) -> float:
@@ -63,17 +77,32 @@ def build_model(bundle: dict) -> onnx.ModelProto:
         helper.make_node("Div", ["centred", "obs_std"], ["scaled"]),
         helper.make_node("Clip", ["scaled", "clip_lo", "clip_hi"], ["h0"]),
     ]
-    h = "h0"
     for i, layer in enumerate(layers):
         inits.append(numpy_helper.from_array(f32(layer["w"]), f"w{i}"))
         inits.append(numpy_helper.from_array(f32(layer["b"]), f"b{i}"))
-        nodes.append(helper.make_node("MatMul", [h, f"w{i}"], [f"mm{i}"]))
-        nodes.append(helper.make_node("Add", [f"mm{i}", f"b{i}"], [f"z{i}"]))
-        if i < len(layers) - 1:
-            nodes.append(helper.make_node(ACTIVATION_OPS[bundle["activation"]], [f"z{i}"], [f"h{i + 1}"]))
-            h = f"h{i + 1}"
+    mlp, u = mlp_nodes(layers, bundle["activation"], "h0", "")
+    nodes += mlp
+    if bundle.get("mirror_symmetric", False):
+        # networks.actor_mean: (f(z) + M f(mirror(z))) / 2, the mirror a Gather of the bins and a sign flip.
+        inits += [
+            numpy_helper.from_array(OBS_MIRROR_INDEX.astype(np.int64), "mirror_index"),
+            numpy_helper.from_array(OBS_MIRROR_SIGN.reshape(1, obs_dim), "mirror_sign"),
+            numpy_helper.from_array(ACTION_MIRROR_SIGNS.reshape(1, act_dim), "action_mirror_sign"),
+            numpy_helper.from_array(np.array(0.5, np.float32), "half"),
+        ]
+        nodes += [
+            helper.make_node("Gather", ["h0", "mirror_index"], ["h0_gathered"], axis=1),
+            helper.make_node("Mul", ["h0_gathered", "mirror_sign"], ["m_h0"]),
+        ]
+        mirrored, m_u = mlp_nodes(layers, bundle["activation"], "m_h0", "m_")
+        nodes += mirrored
+        nodes += [
+            helper.make_node("Mul", [m_u, "action_mirror_sign"], ["m_u_reflected"]),
+            helper.make_node("Add", [u, "m_u_reflected"], ["u_sum"]),
+            helper.make_node("Mul", ["u_sum", "half"], ["u_mean"]),
+        ]
+        u = "u_mean"
     # Radial squash (networks.squash): R · tanh(n) / n · u with n = sqrt(Σu² + ε²); Σ via MatMul with ones.
-    u = f"z{len(layers) - 1}"
     inits.append(numpy_helper.from_array(np.ones((act_dim, 1), np.float32), "ones"))
     inits.append(numpy_helper.from_array(np.array(SQUASH_EPS**2, np.float32), "eps_sq"))
     nodes += smooth_norm_nodes(u, "u_norm")
@@ -133,6 +162,7 @@ def reference_subgoal(bundle: dict, obs: np.ndarray) -> np.ndarray:
         bundle["subgoal_max_m"],
         bundle.get("residual_index"),
         correction_radius_m(bundle),
+        bundle.get("mirror_symmetric", False),
     )
 
 

@@ -41,6 +41,46 @@ def init_actor(key: jax.Array, obs_dim: int, act_dim: int, hidden: list[int], in
     }
 
 
+# Mirror symmetry of the observation contract (core's observation.rs, v2): reflecting the world about the
+# robot's x axis negates every y (look-ahead points, the previous sub-goal), the lateral velocity and the yaw
+# rate, and maps LiDAR bin k (heading [-π + kΔ, -π + (k+1)Δ)) to bin 143 − k. A sub-goal's y negates too.
+LOOKAHEAD_FLOATS = 10
+LIDAR_BINS = 144
+MOTION_MIRROR_SIGNS = (1.0, -1.0, -1.0, 1.0, -1.0, 1.0)  # vx, vy, ω, prev_dx, prev_dy, intent_age
+OBS_DIM = LOOKAHEAD_FLOATS + LIDAR_BINS + len(MOTION_MIRROR_SIGNS)
+ACTION_MIRROR_SIGNS = np.array([1.0, -1.0], np.float32)
+
+
+def _observation_mirror() -> tuple[np.ndarray, np.ndarray]:
+    points = np.arange(LOOKAHEAD_FLOATS)
+    bins = LOOKAHEAD_FLOATS + LIDAR_BINS - 1 - np.arange(LIDAR_BINS)
+    motion = LOOKAHEAD_FLOATS + LIDAR_BINS + np.arange(len(MOTION_MIRROR_SIGNS))
+    sign = np.concatenate([np.tile([1.0, -1.0], LOOKAHEAD_FLOATS // 2), np.ones(LIDAR_BINS), MOTION_MIRROR_SIGNS])
+    return np.concatenate([points, bins, motion]), sign.astype(np.float32)
+
+
+# `mirror(obs) = obs[..., OBS_MIRROR_INDEX] * OBS_MIRROR_SIGN`: a signed permutation and an involution.
+OBS_MIRROR_INDEX, OBS_MIRROR_SIGN = _observation_mirror()
+
+
+def mirror_obs(obs):
+    """The observation of the mirrored world (numpy or JAX arrays, last axis `OBS_DIM`)."""
+    return obs[..., OBS_MIRROR_INDEX] * OBS_MIRROR_SIGN
+
+
+def actor_mean(actor: dict, obs_n, activation: str, mirror_symmetric: bool):
+    """The actor's pre-squash mean. Mirror-symmetric actors average the MLP with its reflection,
+    `(f(z) + M f(mirror(z))) / 2` (Abdolhosseini et al. 2019, "On Learning Symmetric Locomotion"), so the policy
+    steers a mirrored world exactly as its mirror image: it can have no side it prefers, and on a symmetric
+    observation (a straight intent in open space) its correction has no lateral part at all. Needs a
+    normaliser with mirror-symmetric statistics (`RunningNormalizer(mirror_symmetric=True)`), so that
+    normalising commutes with `mirror_obs`."""
+    mean = mlp(actor["mlp"], obs_n, activation)
+    if not mirror_symmetric:
+        return mean
+    return 0.5 * (mean + mlp(actor["mlp"], mirror_obs(obs_n), activation) * ACTION_MIRROR_SIGNS)
+
+
 def init_critic(key: jax.Array, obs_dim: int, hidden: list[int]) -> list[dict[str, jax.Array]]:
     return init_mlp(key, [obs_dim, *hidden, 1], out_scale=1.0)
 
@@ -104,9 +144,10 @@ def deterministic_subgoal(
     subgoal_max_m: float,
     residual_index: int | None,
     correction_max_m: float | None = None,
+    mirror_symmetric: bool = False,
 ) -> np.ndarray:
     """What the exported graph computes: the mean action through `subgoal`."""
-    mean = np.asarray(mlp(actor["mlp"], jnp.asarray(obs_n, jnp.float32), activation), np.float32)
+    mean = np.asarray(actor_mean(actor, jnp.asarray(obs_n, jnp.float32), activation, mirror_symmetric), np.float32)
     correction = None if correction_max_m is None else np.float32(correction_max_m)
     return subgoal(
         mean, np.asarray(obs, np.float32), np.float32(subgoal_max_m), residual_index, correction

@@ -19,7 +19,7 @@ import numpy as np
 import optax
 
 from .config import TrainConfig
-from .networks import critic_value, gaussian_kl, gaussian_log_prob, init_actor, init_critic, mlp
+from .networks import actor_mean, critic_value, gaussian_kl, gaussian_log_prob, init_actor, init_critic
 
 
 class Params(NamedTuple):
@@ -67,13 +67,13 @@ def set_actor_lr(opt_state: OptStates, lr: float) -> OptStates:
     return opt_state
 
 
-@partial(jax.jit, static_argnames=("activation",))
-def act(params: Params, obs_n: jax.Array, key: jax.Array, activation: str):
+@partial(jax.jit, static_argnames=("activation", "mirror_symmetric"))
+def act(params: Params, obs_n: jax.Array, key: jax.Array, activation: str, mirror_symmetric: bool):
     """Samples pre-squash actions for a batch of worlds; returns (u, logp, v_r, v_c, next_key).
 
     The key is split inside the jitted call, so a rollout step costs one dispatch."""
     key, sub = jax.random.split(key)
-    mean = mlp(params.actor["mlp"], obs_n, activation)
+    mean = actor_mean(params.actor, obs_n, activation, mirror_symmetric)
     log_std = params.actor["log_std"]
     u = mean + jnp.exp(log_std) * jax.random.normal(sub, mean.shape)
     logp = gaussian_log_prob(mean, log_std, u)
@@ -143,12 +143,13 @@ def make_update_pass(cfg: TrainConfig, actor_opt, critic_opt):
     policy and the updated policy over the whole batch (for the KL early stop).
     """
     activation = cfg.model.activation
+    mirror_symmetric = cfg.model.mirror_symmetric
     clip_ratio = cfg.ppo.clip_ratio
     entropy_coef = cfg.ppo.entropy_coef
     mb_size = cfg.ppo.minibatch_size
 
     def actor_loss(actor, mb: Batch):
-        mean = mlp(actor["mlp"], mb.obs_n, activation)
+        mean = actor_mean(actor, mb.obs_n, activation, mirror_symmetric)
         logp = gaussian_log_prob(mean, actor["log_std"], mb.u)
         ratio = jnp.exp(logp - mb.logp)
         surr = jnp.minimum(ratio * mb.adv, jnp.clip(ratio, 1 - clip_ratio, 1 + clip_ratio) * mb.adv)
@@ -180,7 +181,7 @@ def make_update_pass(cfg: TrainConfig, actor_opt, critic_opt):
         n_mb = n // mb_size
         perm = jax.random.permutation(key, n)[: n_mb * mb_size].reshape(n_mb, mb_size)
         (params, opt), losses = jax.lax.scan(partial(step, batch), (params, opt), perm)
-        new_mean = mlp(params.actor["mlp"], batch.obs_n, activation)
+        new_mean = actor_mean(params.actor, batch.obs_n, activation, mirror_symmetric)
         kl = jnp.mean(gaussian_kl(old_mean, old_log_std, new_mean, params.actor["log_std"]))
         stats = {
             "loss_actor": losses[:, 0].mean(),
@@ -193,13 +194,13 @@ def make_update_pass(cfg: TrainConfig, actor_opt, critic_opt):
     return update_pass
 
 
-_actor_mean = jax.jit(mlp, static_argnums=2)
+_actor_mean = jax.jit(actor_mean, static_argnums=(2, 3))
 
 
 def update(cfg: TrainConfig, update_pass, params: Params, opt: OptStates, batch: Batch, key: jax.Array):
     """Up to `update_iters` passes, stopping once KL(old ‖ new) exceeds `target_kl` (OmniSafe's rule)."""
     activation = cfg.model.activation
-    old_mean = _actor_mean(params.actor["mlp"], batch.obs_n, activation)
+    old_mean = _actor_mean(params.actor, batch.obs_n, activation, cfg.model.mirror_symmetric)
     old_log_std = params.actor["log_std"]
     stats = {}
     passes = 0

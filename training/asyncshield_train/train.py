@@ -24,7 +24,7 @@ from tqdm import tqdm
 from . import checkpoint
 from .config import TrainConfig, load_config
 from .logs import RunLog, plot_learning_curves
-from .networks import LOOKAHEAD_TARGET_INDEX, subgoal
+from .networks import LOOKAHEAD_TARGET_INDEX, OBS_DIM, subgoal
 from .normalizer import RunningNormalizer
 from .ppo_lag import (
     Batch,
@@ -58,6 +58,11 @@ class Trainer:
         run_dir.mkdir(parents=True, exist_ok=True)
         self.env = env_factory(cfg)
         self.obs_dim, self.act_dim = self.env.obs_dim, self.env.act_dim
+        if cfg.model.mirror_symmetric and (self.obs_dim, self.act_dim) != (OBS_DIM, 2):
+            raise ValueError(
+                f"model.mirror_symmetric needs the v2 observation ({OBS_DIM} floats) and a 2-D sub-goal; "
+                f"the env has {self.obs_dim} and {self.act_dim}"
+            )
         self.subgoal_max_m = float(self.env.subgoal_max_m)
         self.residual_index = LOOKAHEAD_TARGET_INDEX if cfg.model.residual_on_lookahead else None
         self.correction_max_m = cfg.model.correction_max_m if cfg.model.residual_on_lookahead else None
@@ -74,7 +79,7 @@ class Trainer:
         self.update_pass = make_update_pass(cfg, self.actor_opt, self.critic_opt)
         lg = cfg.lagrange
         self.lagrange = Lagrange(lg.cost_limit, lg.multiplier_init, lg.lambda_lr, lg.enabled)
-        self.norm = RunningNormalizer(self.obs_dim, cfg.ppo.obs_clip)
+        self.norm = RunningNormalizer(self.obs_dim, cfg.ppo.obs_clip, cfg.model.mirror_symmetric)
         window = lg.episode_window
         self.episodes = {k: deque(maxlen=window) for k in ("return", "cost", "length", "success", "collision")}
         self.episodes_total = 0
@@ -129,6 +134,7 @@ class Trainer:
             "subgoal_max_m": self.subgoal_max_m,
             "residual_index": self.residual_index,
             "correction_max_m": self.correction_max_m,
+            "mirror_symmetric": self.cfg.model.mirror_symmetric,
             "metadata": dict(self.env.metadata),
             "config": self.cfg.to_dict(),
             "env_steps": self.env_steps,
@@ -142,12 +148,11 @@ class Trainer:
         buf = {k: np.zeros((T, N), np.float32) for k in ("logp", "v_r", "v_c", "r", "c", "term", "done")}
         next_v_r = np.zeros((T, N), np.float32)
         next_v_c = np.zeros((T, N), np.float32)
-        act_fn = act
-        activation = cfg.model.activation
+        activation, mirror_symmetric = cfg.model.activation, cfg.model.mirror_symmetric
         for t in range(T):
             self.norm.update(self.obs)
             obs_n = self.norm.normalize(self.obs)
-            u, logp, v_r, v_c, self.key = act_fn(self.params, obs_n, self.key, activation)
+            u, logp, v_r, v_c, self.key = act(self.params, obs_n, self.key, activation, mirror_symmetric)
             u, logp, v_r, v_c = jax.device_get((u, logp, v_r, v_c))
             action = subgoal(
                 u, self.obs, np.float32(self.subgoal_max_m), self.residual_index, self.correction_max_m
@@ -259,6 +264,8 @@ class Trainer:
             if self.epoch % cfg.run.checkpoint_every_epochs == 0 or self.epoch == cfg.epochs:
                 self.save_checkpoint()
                 checkpoint.save(self.run_dir / "policy.pkl", self.policy_bundle())
+            if cfg.run.snapshot_every_epochs > 0 and self.epoch % cfg.run.snapshot_every_epochs == 0:
+                checkpoint.save(self.run_dir / "snapshots" / f"policy_e{self.epoch:05d}.pkl", self.policy_bundle())
         self.save_checkpoint()
         checkpoint.save(self.run_dir / "policy.pkl", self.policy_bundle())
         bar.close()

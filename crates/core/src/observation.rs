@@ -315,6 +315,30 @@ mod tests {
         }
     }
 
+    /// The trainer's mirror-symmetric actor (training/asyncshield_train/networks.py) relies on reflection
+    /// about the x axis (heading θ → −θ) mapping bin k to bin 143 − k.
+    #[test]
+    fn binning_commutes_with_reflection() {
+        let n = 1000;
+        let ranges: Vec<f32> = (0..n).map(|i| 0.3 + (i * 37 % 101) as f32 * 0.04).collect();
+        let mut scan = full_scan(&ranges);
+        scan.angle_min_rad += 0.0013;
+        scan.angle_max_rad += 0.0013;
+        let reversed: Vec<f32> = ranges.iter().rev().copied().collect();
+        let mirrored = LaserScan {
+            angle_min_rad: -scan.angle_max_rad,
+            angle_max_rad: -scan.angle_min_rad,
+            ranges: &reversed,
+            ..scan
+        };
+        let config = ObservationConfig::default();
+        let (bins, mirrored_bins) = (bins_of(&scan, &config), bins_of(&mirrored, &config));
+        assert!(bins.iter().any(|&b| b < 1.0) && bins.iter().any(|&b| b > 3.0));
+        for k in 0..LIDAR_BINS {
+            assert_eq!(mirrored_bins[k], bins[LIDAR_BINS - 1 - k], "bin {k}");
+        }
+    }
+
     #[test]
     fn beams_on_bin_boundaries_land_in_exactly_one_bin() {
         // Heading 0 is exactly representable and opens bin 72.
