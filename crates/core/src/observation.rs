@@ -320,7 +320,8 @@ mod tests {
     #[test]
     fn binning_commutes_with_reflection() {
         let n = 1000;
-        let ranges: Vec<f32> = (0..n).map(|i| 0.3 + (i * 37 % 101) as f32 * 0.04).collect();
+        // Ranges growing with the beam's heading: a scan that is not its own mirror image.
+        let ranges: Vec<f32> = (0..n).map(|i| 0.5 + 0.004 * i as f32).collect();
         let mut scan = full_scan(&ranges);
         scan.angle_min_rad += 0.0013;
         scan.angle_max_rad += 0.0013;
