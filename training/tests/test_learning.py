@@ -18,7 +18,9 @@ from asyncshield_train.train import Trainer
 asyncshield_env = pytest.importorskip("asyncshield_env")
 
 OPEN_FIELD = Path(__file__).parent / "scenarios" / "open-field.toml"
-# Untrained: 0 % over the first three epochs. Trained for 400 k steps: ≥ 90 % in the runs tried.
+# Untrained: 0–2 % over the first three epochs. Trained for 600 k steps at the test's learning rate: 86–100 %
+# for seeds 0–3 (measured 2026-12-24; the earlier 400 k steps at 1e-3 ended at 1 % for seed 0 on this machine's
+# CPU while passing on the one it was written on, so the budget now has room).
 MIN_FINAL_SUCCESS_RATE = 0.6
 MAX_UNTRAINED_SUCCESS_RATE = 0.1
 
@@ -32,9 +34,10 @@ def test_ppo_lagrangian_learns_to_drive_to_the_intent(tmp_path):
             "model.residual_on_lookahead=false",
             "model.init_log_std=-0.5",
             # From scratch the actor needs a faster step than the residual recipe's 3e-4 to learn this
-            # within the test's budget (measured: 0.97 success by 290 k steps at 1e-3, 0.02 by 400 k at 3e-4).
-            "ppo.actor_lr=1e-3",
-            "run.total_steps=400000",
+            # within the test's budget (measured for seeds 0 and 1 over 600 k steps: 0.86 / 1.00 at 2e-3;
+            # over 800 k steps at 1e-3: 0.99 / 0.51).
+            "ppo.actor_lr=2e-3",
+            "run.total_steps=600000",
             "run.steps_per_epoch=4096",
             "run.max_wall_s=0.0",
         ],
