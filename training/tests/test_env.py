@@ -33,6 +33,21 @@ def test_presets_include_the_training_scenario():
         asyncshield_env.VecEnv("no-such-scenario", 1)
 
 
+def test_the_any_heading_training_world_changes_only_the_start_heading():
+    """training/scenarios/paper-train-any-heading.toml loads, and on the same seeds its robots start in the
+    same places but (mostly) facing elsewhere, which turns their first scans."""
+    from pathlib import Path
+
+    path = Path(__file__).parents[1] / "scenarios" / "paper-train-any-heading.toml"
+    wide = asyncshield_env.VecEnv(str(path), 16, 1).reset(5)
+    base = asyncshield_env.VecEnv(SCENARIO, 16, 1).reset(5)
+    bins = slice(10, 154)
+    turned = [not np.array_equal(w[bins], b[bins]) for w, b in zip(wide, base)]
+    assert sum(turned) >= 12, turned
+    # Rotating the robot on the spot permutes what it sees: the nearest return is the same distance.
+    np.testing.assert_allclose(wide[:, bins].min(axis=1), base[:, bins].min(axis=1), atol=0.2)
+
+
 def test_shapes_dtypes_and_step_convention():
     env = asyncshield_env.VecEnv(SCENARIO, N)
     assert (env.num_envs, env.obs_dim, env.act_dim) == (N, 160, 2)
