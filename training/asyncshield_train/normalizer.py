@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .networks import OBS_MIRROR_INDEX, OBS_MIRROR_SIGN
+from .networks import OBS_MIRROR_INDEX, mirror_obs
 
 EPS = 1e-8
 
@@ -38,7 +38,7 @@ class RunningNormalizer:
     def _symmetrize(self) -> None:
         """Mean and variance of the equal mixture of the data and its mirror image. Exactly symmetric: the
         mirror pairs' sums commute and a negated component's mean is `(m + −m) / 2 = 0`."""
-        mirrored_mean = self.mean[OBS_MIRROR_INDEX] * OBS_MIRROR_SIGN
+        mirrored_mean = mirror_obs(self.mean)
         mixture_mean = 0.5 * (self.mean + mirrored_mean)
         self.var = 0.5 * (self.var + self.var[OBS_MIRROR_INDEX]) + (0.5 * (self.mean - mirrored_mean)) ** 2
         self.mean = mixture_mean
