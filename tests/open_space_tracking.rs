@@ -160,10 +160,6 @@ fn the_lookahead_fixture_tracks_every_intent() {
 }
 
 #[test]
-#[ignore = "the shipped models do not meet the bounds (issue 20, open): asyncshield.onnx runs 0.42–0.55 m \
-            beside every intent (heading error 1.0–3.2°), asyncshield-nosafety.onnx 0.09–0.50 m (0.6–5.3°). \
-            Training worlds always show walls within 5 m, so an empty scan is outside what the policy saw and \
-            it breaks the symmetry its own way (each training seed veers to another side)"]
 fn the_shipped_adapters_track_every_intent_in_open_space() {
     for model in ["asyncshield.onnx", "asyncshield-nosafety.onnx"] {
         check(&root().join("models").join(model));

@@ -144,6 +144,10 @@ def load_config(path: Path | None, overrides: list[str] = ()) -> TrainConfig:
     if path is not None:
         with open(path, "rb") as f:
             table = tomllib.load(f)
+        # A scenario file named in the config is relative to the config (overrides: to the working directory).
+        scenario = table.get("env", {}).get("scenario")
+        if isinstance(scenario, str) and scenario.endswith(".toml") and not Path(scenario).is_absolute():
+            table["env"]["scenario"] = str((Path(path).parent / scenario).resolve())
     for item in overrides:
         if "=" not in item:
             raise ConfigError(f"override '{item}' is not of the form section.key=value")

@@ -36,6 +36,14 @@ def test_shipped_config_loads_and_rejects_unknown_keys(tmp_path):
         load_config(CONFIG, ["run.num_envs=1.5"])
 
 
+def test_a_scenario_file_is_relative_to_the_config_and_an_override_to_the_working_directory(tmp_path):
+    scenario = Path(load_config(CONFIG).env.scenario)
+    assert scenario == (CONFIG.parent.parent / "scenarios" / "paper-train-any-heading.toml").resolve()
+    assert scenario.is_file()
+    assert load_config(CONFIG, ["env.scenario=worlds/x.toml"]).env.scenario == "worlds/x.toml"
+    assert load_config(CONFIG, ["env.scenario=paper-train"]).env.scenario == "paper-train"
+
+
 def test_gae_bootstraps_timeouts_but_not_terminations():
     # One world, three steps: reward 1 each; the episode times out after step 1 and terminates after step 2.
     rewards = np.ones((3, 1), np.float32)
