@@ -39,7 +39,7 @@ def test_ppo_lagrangian_learns_to_drive_to_the_intent(tmp_path):
             "ppo.actor_lr=2e-3",
             # The optimiser is under test, not the shipped recipe's knobs: with its mirror-symmetric actor and
             # gamma 0.995 from scratch, seeds 0-3 end at 1.00 / 0.08 / 0.99 / 1.00 in this budget; with these
-            # two values (measured 2026-12-24), 0.86 / 1.00 / 1.00 / 0.94.
+            # two values at 0.86 / 1.00 / 1.00 / 0.94.
             "model.mirror_symmetric=false",
             "ppo.gamma=0.99",
             "run.total_steps=600000",

@@ -36,7 +36,7 @@ def test_shipped_config_loads_and_rejects_unknown_keys(tmp_path):
         load_config(CONFIG, ["run.num_envs=1.5"])
 
 
-def test_a_scenario_file_is_relative_to_the_config_and_an_override_to_the_working_directory(tmp_path):
+def test_a_scenario_file_is_relative_to_the_config_and_an_override_to_the_working_directory():
     scenario = Path(load_config(CONFIG).env.scenario)
     assert scenario == (CONFIG.parent.parent / "scenarios" / "paper-train-any-heading.toml").resolve()
     assert scenario.is_file()
