@@ -53,7 +53,7 @@ def validate(sim: Path, onnx: Path, method: str, episodes: int, out: Path) -> di
     return rows
 
 
-def plot(rows: list[dict], png: Path, title: str) -> None:
+def plot(rows: list[dict], best: dict, png: Path, title: str) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -63,7 +63,6 @@ def plot(rows: list[dict], png: Path, title: str) -> None:
     x = [r["env_steps"] / 1e6 for r in rows]
     for scenario in SCENARIOS:
         ax.plot(x, [r[f"{scenario}_sr_pct"] for r in rows], marker=".", label=scenario)
-    best = max(rows, key=lambda r: r["mean_sr_pct"])
     ax.axvline(best["env_steps"] / 1e6, color="grey", ls="--", label=f"selected (epoch {best['epoch']})")
     ax.set_xlabel("environment steps (M)")
     ax.set_ylabel("validation SR %")
@@ -110,7 +109,7 @@ def main(argv: list[str] | None = None) -> None:
     # Highest mean SR; among equals the earliest snapshot.
     best = max(rows, key=lambda r: (r["mean_sr_pct"], -r["epoch"]))
     (args.run / "selected.pkl").write_bytes((args.run / "snapshots" / best["snapshot"]).read_bytes())
-    plot(rows, args.run / "validation_curve.png", f"{args.run.name}: validation SR ({args.method})")
+    plot(rows, best, args.run / "validation_curve.png", f"{args.run.name}: validation SR ({args.method})")
     print(json.dumps({"selected": best["snapshot"], **{k: best[k] for k in best if k != "snapshot"}}))
 
 

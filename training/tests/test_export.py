@@ -19,17 +19,20 @@ CORE_KEYS = ["asyncshield.obs_version", "asyncshield.lidar_bins", "asyncshield.l
              "asyncshield.trained_radius_m"]
 
 
-@pytest.fixture(scope="module")
-def bundle(tmp_path_factory):
+def trained_bundle(run: Path, *overrides: str) -> dict:
     """A briefly trained policy, so weights and the normaliser are far from their initial values."""
-    cfg = load_config(CONFIG, ["run.num_envs=4", "run.steps_per_epoch=256", "run.total_steps=256"])
-    run = tmp_path_factory.mktemp("run")
+    cfg = load_config(CONFIG, ["run.num_envs=4", "run.steps_per_epoch=256", "run.total_steps=256", *overrides])
     trainer = Trainer(cfg, run, env_factory=lambda c: StandInVecEnv(c.run.num_envs), tensorboard=False)
     trainer.run(progress=False)
     b = trainer.policy_bundle()
     # Make the output layer large so the squash is exercised well away from its linear region.
     b["actor"]["mlp"][-1]["w"] = np.asarray(b["actor"]["mlp"][-1]["w"]) * 300.0
     return b
+
+
+@pytest.fixture(scope="module")
+def bundle(tmp_path_factory):
+    return trained_bundle(tmp_path_factory.mktemp("run"))
 
 
 def observations(n: int) -> np.ndarray:
@@ -40,6 +43,15 @@ def observations(n: int) -> np.ndarray:
     obs = np.concatenate([wps, lidar, motion], axis=1).astype(np.float32)
     obs[0, 10:] = 50.0  # beyond the normaliser's clip
     return obs
+
+
+def export_matching_the_trainer(bundle: dict, tmp_path: Path) -> Path:
+    """Exports `bundle` and checks onnxruntime against the trainer's own function on 64 observations."""
+    path = tmp_path / "policy.onnx"
+    export_onnx(bundle, path)
+    obs = observations(64)
+    np.testing.assert_allclose(onnxruntime_subgoal(path, obs), reference_subgoal(bundle, obs), atol=1e-5)
+    return path
 
 
 def test_onnxruntime_matches_the_trainer(bundle, tmp_path):
@@ -84,11 +96,7 @@ def test_the_fixture_is_what_the_exported_graph_computes(bundle, tmp_path):
 
 @pytest.mark.parametrize("residual_index", [None, 8])
 def test_both_action_forms_match_the_trainer(bundle, tmp_path, residual_index):
-    b = dict(bundle, residual_index=residual_index)
-    path = tmp_path / "policy.onnx"
-    export_onnx(b, path)
-    obs = observations(64)
-    np.testing.assert_allclose(onnxruntime_subgoal(path, obs), reference_subgoal(b, obs), atol=1e-5)
+    export_matching_the_trainer(dict(bundle, residual_index=residual_index), tmp_path)
 
 
 def test_a_residual_policy_with_zero_correction_drives_to_the_last_lookahead_point(bundle, tmp_path):

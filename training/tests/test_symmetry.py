@@ -8,11 +8,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from standin_env import StandInVecEnv
-from test_export import CONFIG, observations
+from test_export import export_matching_the_trainer, observations, trained_bundle
 
-from asyncshield_train.config import load_config
-from asyncshield_train.export import export_onnx, onnxruntime_subgoal, reference_subgoal
+from asyncshield_train.export import onnxruntime_subgoal
 from asyncshield_train.networks import (
     ACTION_MIRROR_SIGNS,
     OBS_DIM,
@@ -22,19 +20,12 @@ from asyncshield_train.networks import (
     mirror_obs,
 )
 from asyncshield_train.normalizer import RunningNormalizer
-from asyncshield_train.train import Trainer
 
 
 @pytest.fixture(scope="module")
 def bundle(tmp_path_factory):
     """A briefly trained mirror-symmetric policy, its output layer enlarged to exercise the squash."""
-    overrides = ["run.num_envs=4", "run.steps_per_epoch=256", "run.total_steps=256", "model.mirror_symmetric=true"]
-    cfg = load_config(CONFIG, overrides)
-    trainer = Trainer(cfg, tmp_path_factory.mktemp("run"), lambda c: StandInVecEnv(c.run.num_envs), tensorboard=False)
-    trainer.run(progress=False)
-    b = trainer.policy_bundle()
-    b["actor"]["mlp"][-1]["w"] = np.asarray(b["actor"]["mlp"][-1]["w"]) * 300.0
-    return b
+    return trained_bundle(tmp_path_factory.mktemp("run"), "model.mirror_symmetric=true")
 
 
 def symmetric_observation() -> np.ndarray:
@@ -91,12 +82,9 @@ def test_mirror_symmetric_actor_is_equivariant():
 
 @pytest.mark.parametrize("mirror_symmetric", [True, False])
 def test_exported_graph_is_the_trainers_actor(bundle, tmp_path, mirror_symmetric):
-    b = dict(bundle, mirror_symmetric=mirror_symmetric)
-    path = tmp_path / "policy.onnx"
-    export_onnx(b, path)
-    obs = observations(64)
-    np.testing.assert_allclose(onnxruntime_subgoal(path, obs), reference_subgoal(b, obs), atol=1e-5)
+    path = export_matching_the_trainer(dict(bundle, mirror_symmetric=mirror_symmetric), tmp_path)
     if mirror_symmetric:
+        obs = observations(64)
         got = onnxruntime_subgoal(path, np.concatenate([obs, mirror_obs(obs)]))
         np.testing.assert_allclose(got[64:], got[:64] * ACTION_MIRROR_SIGNS, atol=1e-5)
         assert onnxruntime_subgoal(path, symmetric_observation()[None])[0, 1] == 0.0
