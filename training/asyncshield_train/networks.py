@@ -48,6 +48,12 @@ LOOKAHEAD_FLOATS = 10
 LIDAR_BINS = 144
 MOTION_MIRROR_SIGNS = (1.0, -1.0, -1.0, 1.0, -1.0, 1.0)  # vx, vy, ω, prev_dx, prev_dy, intent_age
 OBS_DIM = LOOKAHEAD_FLOATS + LIDAR_BINS + len(MOTION_MIRROR_SIGNS)
+# The env contract (`VecEnv.metadata`) this mirror is written for; the trainer refuses any other layout.
+MIRROR_CONTRACT = {
+    "asyncshield.obs_version": "2",
+    "asyncshield.waypoints": str(LOOKAHEAD_FLOATS // 2),
+    "asyncshield.lidar_bins": str(LIDAR_BINS),
+}
 ACTION_MIRROR_SIGNS = np.array([1.0, -1.0], np.float32)
 
 

@@ -24,7 +24,7 @@ from tqdm import tqdm
 from . import checkpoint
 from .config import TrainConfig, load_config
 from .logs import RunLog, plot_learning_curves
-from .networks import LOOKAHEAD_TARGET_INDEX, OBS_DIM, subgoal
+from .networks import LOOKAHEAD_TARGET_INDEX, MIRROR_CONTRACT, OBS_DIM, subgoal
 from .normalizer import RunningNormalizer
 from .ppo_lag import (
     Batch,
@@ -58,11 +58,13 @@ class Trainer:
         run_dir.mkdir(parents=True, exist_ok=True)
         self.env = env_factory(cfg)
         self.obs_dim, self.act_dim = self.env.obs_dim, self.env.act_dim
-        if cfg.model.mirror_symmetric and (self.obs_dim, self.act_dim) != (OBS_DIM, 2):
-            raise ValueError(
-                f"model.mirror_symmetric needs the v2 observation ({OBS_DIM} floats) and a 2-D sub-goal; "
-                f"the env has {self.obs_dim} and {self.act_dim}"
-            )
+        if cfg.model.mirror_symmetric:
+            layout = {key: str(self.env.metadata.get(key)) for key in MIRROR_CONTRACT}
+            if (self.obs_dim, self.act_dim) != (OBS_DIM, 2) or layout != MIRROR_CONTRACT:
+                raise ValueError(
+                    f"model.mirror_symmetric needs the v2 observation ({OBS_DIM} floats: {MIRROR_CONTRACT}) and a "
+                    f"2-D sub-goal; the env has {self.obs_dim} floats ({layout}) and {self.act_dim}"
+                )
         self.subgoal_max_m = float(self.env.subgoal_max_m)
         self.residual_index = LOOKAHEAD_TARGET_INDEX if cfg.model.residual_on_lookahead else None
         self.correction_max_m = cfg.model.correction_max_m if cfg.model.residual_on_lookahead else None

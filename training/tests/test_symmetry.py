@@ -8,8 +8,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from test_export import export_matching_the_trainer, observations, trained_bundle
+from standin_env import StandInVecEnv
+from test_export import CONFIG, export_matching_the_trainer, observations, trained_bundle
 
+from asyncshield_train.config import load_config
 from asyncshield_train.export import onnxruntime_subgoal
 from asyncshield_train.networks import (
     ACTION_MIRROR_SIGNS,
@@ -20,6 +22,7 @@ from asyncshield_train.networks import (
     mirror_obs,
 )
 from asyncshield_train.normalizer import RunningNormalizer
+from asyncshield_train.train import Trainer
 
 
 @pytest.fixture(scope="module")
@@ -95,3 +98,15 @@ def test_trainer_writes_a_mirror_symmetric_bundle(bundle):
     mean, std = np.asarray(bundle["obs_mean"]), np.asarray(bundle["obs_std"])
     np.testing.assert_array_equal(mirror_obs(mean), mean)
     np.testing.assert_array_equal(std[OBS_MIRROR_INDEX], std)
+
+
+def test_a_mirror_symmetric_trainer_refuses_another_layout_of_the_same_size(tmp_path):
+    """The mirror permutes by position, so a 160-float contract with 72 bins would be mirrored wrongly:
+    the layout in the env's metadata is checked, not only the observation's size."""
+    cfg = load_config(CONFIG, ["run.num_envs=2", "model.mirror_symmetric=true"])
+
+    class Bins72(StandInVecEnv):
+        metadata = dict(StandInVecEnv.metadata, **{"asyncshield.lidar_bins": "72"})
+
+    with pytest.raises(ValueError, match="lidar_bins.: .72"):
+        Trainer(cfg, tmp_path, env_factory=lambda c: Bins72(c.run.num_envs), tensorboard=False)
