@@ -200,6 +200,42 @@ pub enum Outcome {
     Timeout,
 }
 
+/// What a collision touched (beyond the paper: tells the failures of different methods apart).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Touched {
+    /// A map wall.
+    Wall,
+    /// An obstacle that does not move.
+    StaticObstacle,
+    /// An obstacle on a random walk.
+    MovingObstacle,
+}
+
+/// The moment of a collision: what was touched and how fast each side was closing the gap, measured along
+/// the contact normal over the last physics substep (ground truth). A robot that drives into an obstacle
+/// closes fast itself; one that is hit while stopped, or grazed while passing, closes at about zero.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Contact {
+    /// What the robot touched.
+    pub touched: Touched,
+    /// The robot's speed towards it, m/s (negative: moving away).
+    pub robot_closing_mps: f64,
+    /// Its speed towards the robot, m/s (0 for walls and static obstacles).
+    pub obstacle_closing_mps: f64,
+}
+
+/// The median of `values` (`None` when empty; the mean of the middle two for an even count).
+pub fn median(mut values: Vec<f64>) -> Option<f64> {
+    values.sort_by(f64::total_cmp);
+    let mid = values.len() / 2;
+    match values.len() {
+        0 => None,
+        n if n % 2 == 1 => Some(values[mid]),
+        _ => Some(0.5 * (values[mid - 1] + values[mid])),
+    }
+}
+
 /// Per-episode accumulator, fed once per control step.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct EpisodeRecorder {
@@ -246,6 +282,7 @@ impl EpisodeRecorder {
             },
             risk_steps: self.risk_steps,
             episode_cost: self.cost_sum + terminal_cost,
+            contact: None,
         }
     }
 }
@@ -269,6 +306,9 @@ pub struct EpisodeSummary {
     /// cut off: the training constraint's `J_c`, measured on the world instead of the LiDAR bins.
     #[serde(default)]
     pub episode_cost: f64,
+    /// What a collision touched, and how (`None` unless the episode ended in one the simulator resolved).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub contact: Option<Contact>,
 }
 
 /// Aggregated metrics of one method over a set of episodes (one row of Table I).
@@ -336,20 +376,13 @@ pub fn aggregate(methods: &[&[EpisodeSummary]]) -> Vec<MethodMetrics> {
                 })
                 .map(|e| e.duration_s)
                 .collect();
-            let mut own: Vec<f64> = episodes
-                .iter()
-                .filter(|e| e.outcome == Outcome::Success)
-                .map(|e| e.duration_s)
-                .collect();
-            own.sort_by(f64::total_cmp);
-            let own_median_ttg_s = (!own.is_empty()).then(|| {
-                let mid = own.len() / 2;
-                if own.len() % 2 == 1 {
-                    own[mid]
-                } else {
-                    0.5 * (own[mid - 1] + own[mid])
-                }
-            });
+            let own_median_ttg_s = median(
+                episodes
+                    .iter()
+                    .filter(|e| e.outcome == Outcome::Success)
+                    .map(|e| e.duration_s)
+                    .collect(),
+            );
             MethodMetrics {
                 own_median_ttg_s,
                 episodes: n,

@@ -25,8 +25,10 @@
 use asyncshield_core::controller::{Command, TrackingGains};
 use asyncshield_core::drive::Drive;
 use asyncshield_core::governor::GovernorConfig;
-use asyncshield_core::math::{Point, Pose};
-use asyncshield_core::metrics::{EpisodeRecorder, EpisodeSummary, Outcome, distance_to_polyline_m};
+use asyncshield_core::math::{Point, Pose, Vector};
+use asyncshield_core::metrics::{
+    Contact, EpisodeRecorder, EpisodeSummary, Outcome, Touched, distance_to_polyline_m,
+};
 use asyncshield_core::policy::Subgoal;
 use asyncshield_core::scan::LaserScan;
 use asyncshield_core::stamp::Stamp;
@@ -42,7 +44,7 @@ use crate::rng::{Stream, stream};
 use crate::robot::Robot;
 use crate::scenario::{InvalidKey, Scenario};
 use crate::vla::{Plan, PlanStatus, VlaEmulator, WaypointPacket};
-use crate::world::{World, WorldError};
+use crate::world::{Touch, World, WorldError};
 
 /// `[episode]`: the control clock.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -194,6 +196,9 @@ pub struct Episode {
     clearance_m: f64,
     in_force: IntentInForce,
     cte_m: Option<f64>,
+    /// Obstacle centres before the current physics substep (velocities at a collision).
+    obstacle_centres: Vec<Point>,
+    contact: Option<Contact>,
 }
 
 /// The VLA intent in force on the robot, the reference of CTE: of the packets delivered so far, the one with
@@ -287,6 +292,8 @@ impl Episode {
             clearance_m: f64::INFINITY,
             in_force: IntentInForce::default(),
             cte_m: None,
+            obstacle_centres: Vec::new(),
+            contact: None,
         };
         episode.begin_tick();
         Ok(episode)
@@ -313,6 +320,7 @@ impl Episode {
         self.latest_plan = None;
         self.in_force.clear();
         self.outcome = None;
+        self.contact = None;
         self.recorder = EpisodeRecorder::default();
         self.begin_tick();
         Ok(())
@@ -444,8 +452,17 @@ impl Episode {
         } else {
             0.0
         };
-        self.recorder
-            .finish(self.seed, outcome, duration_s, terminal_cost)
+        EpisodeSummary {
+            contact: self.contact,
+            ..self
+                .recorder
+                .finish(self.seed, outcome, duration_s, terminal_cost)
+        }
+    }
+
+    /// What the collision of this episode touched and how, once it has collided.
+    pub fn contact(&self) -> Option<Contact> {
+        self.contact
     }
 
     /// Executes one control step with the method's `subgoal` (`None`: stop) and moves to the next tick.
@@ -499,14 +516,21 @@ impl Episode {
         let h = dt_s / f64::from(substeps);
         let mut collided = false;
         for _ in 0..substeps {
+            let robot_before = Point::from(self.robot.robot.ground_truth().translation.vector);
+            self.obstacle_centres.clear();
+            self.obstacle_centres.extend(
+                self.world
+                    .obstacles()
+                    .iter()
+                    .map(|o| Point::from(o.pose().translation.vector)),
+            );
             // The controller's commands are finite and of this chassis; a refusal would execute a stop.
             let _ = self.robot.robot.apply(&command, h);
-            let centre = Point::from(self.robot.robot.ground_truth().translation.vector);
+            let truth = self.robot.robot.ground_truth();
+            let centre = Point::from(truth.translation.vector);
             self.world.step(h, Some(centre));
-            if self
-                .world
-                .footprint_collides(&self.robot.footprint, &self.robot.robot.ground_truth())
-            {
+            if let Some(touch) = self.world.touch(&self.robot.footprint, &truth) {
+                self.contact = Some(self.contact_of(touch, (centre - robot_before) / h, h));
                 collided = true;
                 break;
             }
@@ -528,6 +552,28 @@ impl Episode {
         StepReport {
             command,
             outcome: self.outcome,
+        }
+    }
+
+    /// The [`Contact`] of `touch`, the robot having moved at `robot_velocity` over the last substep of `h_s`.
+    fn contact_of(&self, touch: Touch, robot_velocity: Vector, h_s: f64) -> Contact {
+        let (touched, obstacle_velocity) = match touch.obstacle {
+            None => (Touched::Wall, Vector::zeros()),
+            Some(index) => {
+                let obstacle = &self.world.obstacles()[index];
+                let moved =
+                    Point::from(obstacle.pose().translation.vector) - self.obstacle_centres[index];
+                if obstacle.is_dynamic() {
+                    (Touched::MovingObstacle, moved / h_s)
+                } else {
+                    (Touched::StaticObstacle, Vector::zeros())
+                }
+            }
+        };
+        Contact {
+            touched,
+            robot_closing_mps: robot_velocity.dot(&touch.normal),
+            obstacle_closing_mps: -obstacle_velocity.dot(&touch.normal),
         }
     }
 
@@ -635,6 +681,49 @@ mod tests {
         let at = Point::new(0.5, 1.0);
         assert!((in_force.cte_m(at).unwrap() - 0.1).abs() < 1e-12);
         assert!(in_force.in_flight.is_empty());
+    }
+
+    /// Driving blind straight ahead through worlds of static obstacles: every collision names a wall or a
+    /// static obstacle and the robot's own closing speed; every other ending has no contact.
+    #[test]
+    fn a_collision_records_what_was_touched_and_the_robot_closing_on_it() {
+        let scenario = Scenario::from_toml_str(
+            "name = \"static\"\n[world]\nstatic_obstacles = 6\ndynamic_obstacles = 0\n[network]\nprofile = \"ideal\"\n",
+            "test",
+            None,
+        )
+        .unwrap();
+        let ahead = Command::Unicycle {
+            v_mps: 0.5,
+            omega_radps: 0.0,
+        };
+        let mut collisions = 0;
+        for seed in 0..5 {
+            let mut episode = Episode::new(&scenario, seed).unwrap();
+            while episode.outcome().is_none() {
+                assert_eq!(episode.contact(), None);
+                episode.execute(ahead);
+            }
+            let contact = episode.contact();
+            assert_eq!(episode.summary().contact, contact);
+            if episode.outcome() != Some(Outcome::Collision) {
+                assert_eq!(contact, None, "seed {seed}");
+                continue;
+            }
+            collisions += 1;
+            let contact = contact.expect("a collision has a contact");
+            assert_ne!(contact.touched, Touched::MovingObstacle, "seed {seed}");
+            assert_eq!(contact.obstacle_closing_mps, 0.0);
+            // Driving straight ahead at 0.5 m/s (with actuator noise) into what it touched.
+            assert!(
+                contact.robot_closing_mps > 0.0 && contact.robot_closing_mps < 0.7,
+                "seed {seed}: {contact:?}"
+            );
+        }
+        assert!(
+            collisions >= 3,
+            "driving blind, most seeds end in a collision: {collisions}"
+        );
     }
 
     /// In an episode the reference is the plan of the delivered packet, at the world pose of its `t_a`:

@@ -381,6 +381,7 @@ mod tests {
                 mean_cte_m: 0.1,
                 risk_steps: 0,
                 episode_cost: 0.0,
+                contact: None,
             }),
         }
     }

@@ -12,7 +12,7 @@
 //!   ([`crate::paired`]).
 //! - **Reference methods and solvability** (beyond the paper): the oracle (the ceiling) and the blind fresh
 //!   follower (the VLA alone) beside every method, each method's SR over all seeds and over the seeds the
-//!   oracle solved.
+//!   oracle solved, its RER, and what its collisions touched ([`CollisionAnatomy`]).
 //!
 //! Scenarios named in the paper's Table III go to Table III; every other scenario is a column group of
 //! Tables I and II. Under each of our rows is the paper's, where the paper has one ([`crate::paper`]).
@@ -22,7 +22,9 @@
 
 use std::collections::BTreeMap;
 
-use asyncshield_core::metrics::{EpisodeSummary, MethodMetrics, Outcome, aggregate};
+use asyncshield_core::metrics::{
+    Contact, EpisodeSummary, MethodMetrics, Outcome, Touched, aggregate, median,
+};
 use serde::Serialize;
 
 use crate::baselines::MethodId;
@@ -207,6 +209,57 @@ pub struct SolvabilityRow {
     /// Mean per-episode Eq. 5 cost `J_c` (ground-truth clearance; a collision adds the cost of the steps it
     /// cut off), the quantity the training constraint bounds.
     pub mean_episode_cost: f64,
+    /// Risk exposure rate over every seed it ran (pooled over steps), %: the oracle's is the RER of a driver
+    /// that solves every world.
+    pub rer_pct: f64,
+    /// What its collisions touched and how.
+    pub collisions: CollisionAnatomy,
+}
+
+/// What a method's collisions touched, and whether the robot drove into it ([`Contact`]).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
+pub struct CollisionAnatomy {
+    /// Collisions.
+    pub collisions: usize,
+    /// Of those, with a wall.
+    pub walls: usize,
+    /// With a static obstacle.
+    pub static_obstacles: usize,
+    /// With a moving obstacle.
+    pub moving_obstacles: usize,
+    /// Collisions in which the robot itself closed at [`DROVE_IN_MPS`] or faster.
+    pub drove_in: usize,
+    /// Median of the robot's closing speed over its collisions, m/s (`None` without any).
+    pub median_robot_closing_mps: Option<f64>,
+    /// Median of the obstacle's own closing speed over the collisions with moving obstacles, m/s.
+    pub median_moving_obstacle_closing_mps: Option<f64>,
+}
+
+/// A robot closing on what it touched at this speed or faster drove into it, m/s (about a tenth of the
+/// chassis' top speed; below it the robot was stopped, turning in place or grazing).
+pub const DROVE_IN_MPS: f64 = 0.1;
+
+impl CollisionAnatomy {
+    /// The anatomy of `episodes`' collisions (those the simulator resolved a contact for).
+    pub fn of(episodes: &[EpisodeSummary]) -> Self {
+        let contacts: Vec<Contact> = episodes.iter().filter_map(|e| e.contact).collect();
+        let touched = |t: Touched| contacts.iter().filter(|c| c.touched == t).count();
+        let robot: Vec<f64> = contacts.iter().map(|c| c.robot_closing_mps).collect();
+        let moving: Vec<f64> = contacts
+            .iter()
+            .filter(|c| c.touched == Touched::MovingObstacle)
+            .map(|c| c.obstacle_closing_mps)
+            .collect();
+        Self {
+            collisions: contacts.len(),
+            walls: touched(Touched::Wall),
+            static_obstacles: touched(Touched::StaticObstacle),
+            moving_obstacles: touched(Touched::MovingObstacle),
+            drove_in: robot.iter().filter(|&&v| v >= DROVE_IN_MPS).count(),
+            median_robot_closing_mps: median(robot),
+            median_moving_obstacle_closing_mps: median(moving),
+        }
+    }
 }
 
 /// The solvability rows of one scenario.
@@ -258,6 +311,8 @@ fn solvability_column(scenario: &ScenarioResult) -> SolvabilityColumn {
                 solvable_sr_pct,
                 mean_episode_cost: episodes.iter().map(|e| e.episode_cost).sum::<f64>()
                     / episodes.len() as f64,
+                rer_pct: aggregate(&[&episodes])[0].rer_pct,
+                collisions: CollisionAnatomy::of(&episodes),
             })
         })
         .collect();
@@ -481,6 +536,7 @@ mod tests {
                 mean_cte_m: cte,
                 risk_steps: risk,
                 episode_cost: 0.0,
+                contact: None,
             }),
         }
     }
@@ -638,13 +694,64 @@ mod tests {
         assert!(md.contains("| 30.0 | 1.178 | 4.0 | 9.81 |"), "{md}");
     }
 
+    /// The synthetic evaluation with a contact on RTC's collision (seed 2): it drove into a moving obstacle.
+    fn with_contact() -> Evaluation {
+        let mut evaluation = synthetic();
+        let MethodStatus::Ran { episodes } = &mut evaluation.scenarios[0].methods[0].status else {
+            unreachable!("RTC ran")
+        };
+        if let Ok(summary) = &mut episodes[2].summary {
+            summary.contact = Some(Contact {
+                touched: Touched::MovingObstacle,
+                robot_closing_mps: 0.5,
+                obstacle_closing_mps: -0.25,
+            });
+        }
+        evaluation
+    }
+
     #[test]
     fn csv_has_one_line_per_episode() {
-        let csv = episodes_csv(&synthetic());
+        let csv = episodes_csv(&with_contact());
         assert_eq!(csv.lines().count(), 1 + 6);
         assert!(
-            csv.contains("paper-eval-mixed,rtc,2,collision,3,60,1.5,30,"),
+            csv.contains(
+                "paper-eval-mixed,rtc,2,collision,3,60,1.5,30,0,moving_obstacle,0.5,-0.25,\n"
+            ),
             "{csv}"
         );
+        assert!(
+            csv.contains("paper-eval-mixed,naive,1,timeout,30,600,2,0,0,,,,\n"),
+            "{csv}"
+        );
+    }
+
+    #[test]
+    fn the_collision_anatomy_counts_what_was_touched() {
+        let report = Report::new(&with_contact());
+        let rows = &report.solvability[0].rows;
+        assert_eq!(
+            rows[0].collisions,
+            CollisionAnatomy {
+                collisions: 1,
+                walls: 0,
+                static_obstacles: 0,
+                moving_obstacles: 1,
+                drove_in: 1,
+                median_robot_closing_mps: Some(0.5),
+                median_moving_obstacle_closing_mps: Some(-0.25),
+            }
+        );
+        assert_eq!(rows[1].collisions, CollisionAnatomy::default());
+        // RER pooled over RTC's 420 steps, 50 of them at risk.
+        assert!((rows[0].rer_pct - 100.0 * 50.0 / 420.0).abs() < 1e-9);
+        let md = report.solvability_markdown();
+        assert!(
+            md.contains("| RTC-style stitching | 1 | 0 | 0 | 1 | 1 | 0.50 | -0.25 |"),
+            "{md}"
+        );
+        assert!(md.contains("| Naive | 0 | 0 | 0 | 0 | 0 | — | — |"), "{md}");
+        assert_eq!(median(vec![3.0, 1.0, 2.0, 10.0]), Some(2.5));
+        assert_eq!(median(Vec::new()), None);
     }
 }

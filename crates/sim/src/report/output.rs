@@ -3,7 +3,9 @@
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
-use super::{Metrics, Report, Row, TableColumn};
+use serde::Serialize;
+
+use super::{DROVE_IN_MPS, Metrics, Report, Row, TableColumn};
 use crate::baselines::MethodId;
 use crate::eval::{Evaluation, MethodStatus};
 use crate::paper::{self, PaperRow};
@@ -181,12 +183,12 @@ impl Report {
         for c in &self.solvability {
             let _ = write!(
                 md,
-                " {0} SR % | {0} collisions % | {0} SR on solvable % | {0} J_c |",
+                " {0} SR % | {0} collisions % | {0} SR on solvable % | {0} RER % | {0} J_c |",
                 c.scenario
             );
         }
         md += "\n|---|";
-        md += &"---|---|---|---|".repeat(self.solvability.len());
+        md += &"---|---|---|---|---|".repeat(self.solvability.len());
         md.push('\n');
         let mut methods: Vec<(MethodId, &str)> = Vec::new();
         for row in self.solvability.iter().flat_map(|c| &c.rows) {
@@ -194,7 +196,7 @@ impl Report {
                 methods.push((row.method, row.label));
             }
         }
-        for (method, label) in methods {
+        for &(method, label) in &methods {
             let _ = write!(md, "| {label} |");
             for c in &self.solvability {
                 match c.rows.iter().find(|r| r.method == method) {
@@ -203,14 +205,53 @@ impl Report {
                             r.solvable_sr_pct.map_or("—".into(), |v| format!("{v:.1}"));
                         let _ = write!(
                             md,
-                            " {:.1} | {:.1} | {solvable} | {:.0} |",
-                            r.sr_pct, r.collision_pct, r.mean_episode_cost
+                            " {:.1} | {:.1} | {solvable} | {:.2} | {:.0} |",
+                            r.sr_pct, r.collision_pct, r.rer_pct, r.mean_episode_cost
                         );
                     }
-                    None => md += " — | — | — | — |",
+                    None => md += " — | — | — | — | — |",
                 }
             }
             md.push('\n');
+        }
+        md += &self.collision_anatomy_markdown(&methods);
+        md
+    }
+
+    /// Per scenario: what each method's collisions touched, and how many it drove into.
+    fn collision_anatomy_markdown(&self, methods: &[(MethodId, &str)]) -> String {
+        let mut md = format!(
+            "\n### What the collisions touched\n\nAt each collision, ground truth: a wall, a static or a moving \
+             obstacle, and the robot's own speed towards it along the contact normal. *Drove in*: the robot \
+             closed at {DROVE_IN_MPS} m/s or faster; below that it was stopped, turning or grazing. A moving \
+             obstacle's closing speed is its own, towards the robot (≤ 0: it had stopped or turned away).\n"
+        );
+        for c in &self.solvability {
+            let _ = write!(
+                md,
+                "\n`{}`:\n\n| Method | collisions | walls | static obstacles | moving obstacles | drove in | \
+                 median robot closing m/s | median moving obstacle closing m/s |\n\
+                 |---|---|---|---|---|---|---|---|\n",
+                c.scenario
+            );
+            for (method, label) in methods {
+                let Some(r) = c.rows.iter().find(|r| r.method == *method) else {
+                    continue;
+                };
+                let a = &r.collisions;
+                let cell = |v: Option<f64>| v.map_or("—".into(), |v| format!("{v:.2}"));
+                let _ = writeln!(
+                    md,
+                    "| {label} | {} | {} | {} | {} | {} | {} | {} |",
+                    a.collisions,
+                    a.walls,
+                    a.static_obstacles,
+                    a.moving_obstacles,
+                    a.drove_in,
+                    cell(a.median_robot_closing_mps),
+                    cell(a.median_moving_obstacle_closing_mps)
+                );
+            }
         }
         md
     }
@@ -370,7 +411,8 @@ fn footnotes(md: &mut String, columns: &[TableColumn]) {
 /// Per-episode CSV: one line per (scenario, method, seed).
 pub fn episodes_csv(evaluation: &Evaluation) -> String {
     let mut csv = String::from(
-        "scenario,method,seed,outcome,duration_s,steps,mean_cte_m,risk_steps,episode_cost,error\n",
+        "scenario,method,seed,outcome,duration_s,steps,mean_cte_m,risk_steps,episode_cost,touched,\
+         robot_closing_mps,obstacle_closing_mps,error\n",
     );
     for scenario in &evaluation.scenarios {
         for method in &scenario.methods {
@@ -381,23 +423,26 @@ pub fn episodes_csv(evaluation: &Evaluation) -> String {
                 let _ = match &e.summary {
                     Ok(s) => writeln!(
                         csv,
-                        "{},{},{},{},{},{},{},{},{},",
+                        "{},{},{},{},{},{},{},{},{},{},",
                         scenario.name,
                         method.method,
                         e.seed,
-                        serde_json::to_value(s.outcome)
-                            .ok()
-                            .and_then(|v| v.as_str().map(str::to_owned))
-                            .unwrap_or_default(),
+                        snake_case(&s.outcome),
                         s.duration_s,
                         s.steps,
                         s.mean_cte_m,
                         s.risk_steps,
-                        s.episode_cost
+                        s.episode_cost,
+                        s.contact.map_or(",,".into(), |c| format!(
+                            "{},{},{}",
+                            snake_case(&c.touched),
+                            c.robot_closing_mps,
+                            c.obstacle_closing_mps
+                        )),
                     ),
                     Err(error) => writeln!(
                         csv,
-                        "{},{},{},,,,,,,\"{}\"",
+                        "{},{},{},,,,,,,,,,\"{}\"",
                         scenario.name,
                         method.method,
                         e.seed,
@@ -408,6 +453,14 @@ pub fn episodes_csv(evaluation: &Evaluation) -> String {
         }
     }
     csv
+}
+
+/// A unit enum's serde name (`collision`, `moving_obstacle`).
+fn snake_case(value: &impl Serialize) -> String {
+    serde_json::to_value(value)
+        .ok()
+        .and_then(|v| v.as_str().map(str::to_owned))
+        .unwrap_or_default()
 }
 
 /// Writes `table1.md`, `table2.md`, `table3.md`, `paired.md`, `solvability.md`, `tables.md` (all of them),

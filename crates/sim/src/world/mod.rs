@@ -14,7 +14,7 @@ mod tests;
 use std::f64::consts::{PI, TAU};
 use std::sync::Arc;
 
-use asyncshield_core::math::{Point, Pose, normalize_yaw, pose};
+use asyncshield_core::math::{Point, Pose, Vector, normalize_yaw, pose};
 use parry2d::math::Pose as ParryPose;
 use parry2d::query;
 use rand::{Rng, RngExt};
@@ -696,24 +696,68 @@ impl World {
 
     /// Whether the footprint at `base` touches a wall or any obstacle.
     pub fn footprint_collides(&self, footprint: &Footprint, base: &Pose) -> bool {
+        self.touch(footprint, base).is_some()
+    }
+
+    /// What the footprint at `base` touches first (walls, then obstacles in order), with the contact
+    /// normal; `None` when it is clear.
+    pub fn touch(&self, footprint: &Footprint, base: &Pose) -> Option<Touch> {
         let (points, radius_m) = footprint.wall_reach(base);
-        if points.iter().any(|p| !self.bounds.contains(p, radius_m)) {
-            return true;
+        if let Some(p) = points.iter().find(|p| !self.bounds.contains(p, radius_m)) {
+            let size = self.bounds.size_m;
+            let normal = if p.x < radius_m {
+                Vector::new(-1.0, 0.0)
+            } else if p.x > size - radius_m {
+                Vector::new(1.0, 0.0)
+            } else if p.y < radius_m {
+                Vector::new(0.0, -1.0)
+            } else {
+                Vector::new(0.0, 1.0)
+            };
+            return Some(Touch {
+                obstacle: None,
+                normal,
+            });
         }
         let bound = footprint.bound(base);
         let (fp_pose, fp_shape) = footprint.parry(base);
-        self.obstacles.iter().any(|obstacle| {
-            obstacle.bound().overlaps(&bound)
-                && obstacle.placed.iter().enumerate().any(|(i, part)| {
-                    part.bound().overlaps(&bound)
-                        && parry_intersects(
-                            &fp_pose,
-                            fp_shape,
-                            &obstacle.parry_pose(i),
-                            &obstacle.shape.parry_parts()[i].1,
-                        )
+        self.obstacles
+            .iter()
+            .enumerate()
+            .find_map(|(index, obstacle)| {
+                if !obstacle.bound().overlaps(&bound) {
+                    return None;
+                }
+                obstacle.placed.iter().enumerate().find_map(|(i, part)| {
+                    let (part_pose, part_shape) =
+                        (obstacle.parry_pose(i), &obstacle.shape.parry_parts()[i].1);
+                    if !part.bound().overlaps(&bound)
+                        || !parry_intersects(&fp_pose, fp_shape, &part_pose, part_shape)
+                    {
+                        return None;
+                    }
+                    // Deep overlaps can leave parry without a normal; the centre line stands in for it then.
+                    let normal = query::contact(
+                        &fp_pose,
+                        fp_shape.as_ref(),
+                        &part_pose,
+                        part_shape.as_ref(),
+                        0.0,
+                    )
+                    .ok()
+                    .flatten()
+                    .map(|c| Vector::new(f64::from(c.normal1.x), f64::from(c.normal1.y)))
+                    .filter(|n| n.norm() > 0.5)
+                    .unwrap_or_else(|| {
+                        let d = obstacle.pose().translation.vector - base.translation.vector;
+                        d.try_normalize(1e-9).unwrap_or(Vector::new(1.0, 0.0))
+                    });
+                    Some(Touch {
+                        obstacle: Some(index),
+                        normal,
+                    })
                 })
-        })
+            })
     }
 
     /// Distance from the footprint at `base` to the nearest wall or obstacle, metres; zero when touching.
@@ -749,6 +793,15 @@ impl World {
         }
         best
     }
+}
+
+/// A footprint's contact with the world ([`World::touch`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Touch {
+    /// Index into [`World::obstacles`]; `None` for a wall.
+    pub obstacle: Option<usize>,
+    /// Unit contact normal from the robot into what it touches, world frame.
+    pub normal: Vector,
 }
 
 /// The dynamic obstacles of one attempt, or `None` when one of them finds no valid starting pose: fully

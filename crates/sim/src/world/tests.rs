@@ -430,3 +430,33 @@ fn dynamic_obstacles_yield_to_the_robot_unless_told_not_to() {
     let (clearance_m, yields) = closest(false);
     assert_eq!((clearance_m, yields), (0.0, 0));
 }
+
+#[test]
+fn touch_names_what_the_footprint_touches_and_the_normal_into_it() {
+    let world = one_obstacle(Shape::cylinder(1.0).unwrap(), pose(5.0, 5.0, 0.0));
+    let robot = Footprint::circle(0.3).unwrap();
+    for angle in [0.0, 1.0, 2.5, -2.0] {
+        let (c, s) = (f64::cos(angle), f64::sin(angle));
+        let touch = world
+            .touch(&robot, &pose(5.0 + 1.29 * c, 5.0 + 1.29 * s, 0.0))
+            .expect("in contact");
+        assert_eq!(touch.obstacle, Some(0));
+        // From the robot towards the cylinder's centre.
+        assert_relative_eq!(touch.normal.x, -c, epsilon = 1e-3);
+        assert_relative_eq!(touch.normal.y, -s, epsilon = 1e-3);
+        assert_eq!(
+            world.touch(&robot, &pose(5.0 + 1.31 * c, 5.0 + 1.31 * s, 0.0)),
+            None
+        );
+    }
+    for (at, normal) in [
+        (pose(0.29, 2.0, 0.0), [-1.0, 0.0]),
+        (pose(9.71, 2.0, 0.0), [1.0, 0.0]),
+        (pose(2.0, 0.29, 0.0), [0.0, -1.0]),
+        (pose(2.0, 9.71, 0.0), [0.0, 1.0]),
+    ] {
+        let touch = world.touch(&robot, &at).expect("at a wall");
+        assert_eq!(touch.obstacle, None);
+        assert_eq!([touch.normal.x, touch.normal.y], normal);
+    }
+}
