@@ -460,7 +460,7 @@ impl Episode {
         }
     }
 
-    /// What the collision of this episode touched and how, once it has collided.
+    /// What the collision of this episode touched and how, once it has collided (`None` with metrics off).
     pub fn contact(&self) -> Option<Contact> {
         self.contact
     }
@@ -517,20 +517,25 @@ impl Episode {
         let mut collided = false;
         for _ in 0..substeps {
             let robot_before = Point::from(self.robot.robot.ground_truth().translation.vector);
-            self.obstacle_centres.clear();
-            self.obstacle_centres.extend(
-                self.world
-                    .obstacles()
-                    .iter()
-                    .map(|o| Point::from(o.pose().translation.vector)),
-            );
+            // The contact is a metric: training (metrics off) skips the copy its velocities need.
+            if self.track_metrics {
+                self.obstacle_centres.clear();
+                self.obstacle_centres.extend(
+                    self.world
+                        .obstacles()
+                        .iter()
+                        .map(|o| Point::from(o.pose().translation.vector)),
+                );
+            }
             // The controller's commands are finite and of this chassis; a refusal would execute a stop.
             let _ = self.robot.robot.apply(&command, h);
             let truth = self.robot.robot.ground_truth();
             let centre = Point::from(truth.translation.vector);
             self.world.step(h, Some(centre));
             if let Some(touch) = self.world.touch(&self.robot.footprint, &truth) {
-                self.contact = Some(self.contact_of(touch, (centre - robot_before) / h, h));
+                if self.track_metrics {
+                    self.contact = Some(self.contact_of(touch, (centre - robot_before) / h, h));
+                }
                 collided = true;
                 break;
             }
