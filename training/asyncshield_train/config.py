@@ -48,6 +48,10 @@ class ModelConfig:
     correction_max_m: float = 2.0
     # Average the actor with its mirror image (networks.actor_mean), so it cannot prefer a side.
     mirror_symmetric: bool = False
+    # Asymmetric actor-critic (Pinto et al. 2018): the two critics also see the env's privileged ground truth
+    # (goal, step budget left, the nearest obstacles' true positions and velocities). Training only: the
+    # exported policy is the actor alone, on the observation alone.
+    privileged_critic: bool = False
 
 
 @dataclass

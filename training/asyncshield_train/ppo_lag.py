@@ -41,6 +41,7 @@ class Batch(NamedTuple):
     adv: jax.Array  # combined policy advantage, [B]
     target_r: jax.Array  # reward-critic GAE return, [B]
     target_c: jax.Array  # cost-critic GAE return, [B]
+    critic_in: jax.Array  # the critics' input: obs_n, with the normalised privileged state when enabled
 
 
 def make_optimizers(cfg: TrainConfig):
@@ -51,13 +52,15 @@ def make_optimizers(cfg: TrainConfig):
     return actor, critic
 
 
-def init_params(key: jax.Array, cfg: TrainConfig, obs_dim: int, act_dim: int) -> Params:
+def init_params(key: jax.Array, cfg: TrainConfig, obs_dim: int, act_dim: int, critic_dim: int | None = None) -> Params:
+    """`critic_dim`: the critics' input length (default `obs_dim`; more with a privileged critic)."""
     ka, kr, kc = jax.random.split(key, 3)
     hidden = cfg.model.hidden_sizes
+    critic_dim = obs_dim if critic_dim is None else critic_dim
     return Params(
         actor=init_actor(ka, obs_dim, act_dim, hidden, cfg.model.init_log_std),
-        reward_critic=init_critic(kr, obs_dim, hidden),
-        cost_critic=init_critic(kc, obs_dim, hidden),
+        reward_critic=init_critic(kr, critic_dim, hidden),
+        cost_critic=init_critic(kc, critic_dim, hidden),
     )
 
 
@@ -68,7 +71,7 @@ def set_actor_lr(opt_state: OptStates, lr: float) -> OptStates:
 
 
 @partial(jax.jit, static_argnames=("activation", "mirror_symmetric"))
-def act(params: Params, obs_n: jax.Array, key: jax.Array, activation: str, mirror_symmetric: bool):
+def act(params: Params, obs_n: jax.Array, critic_in: jax.Array, key: jax.Array, activation: str, mirror_symmetric: bool):
     """Samples pre-squash actions for a batch of worlds; returns (u, logp, v_r, v_c, next_key).
 
     The key is split inside the jitted call, so a rollout step costs one dispatch."""
@@ -77,14 +80,14 @@ def act(params: Params, obs_n: jax.Array, key: jax.Array, activation: str, mirro
     log_std = params.actor["log_std"]
     u = mean + jnp.exp(log_std) * jax.random.normal(sub, mean.shape)
     logp = gaussian_log_prob(mean, log_std, u)
-    v_r = critic_value(params.reward_critic, obs_n, activation)
-    v_c = critic_value(params.cost_critic, obs_n, activation)
+    v_r = critic_value(params.reward_critic, critic_in, activation)
+    v_c = critic_value(params.cost_critic, critic_in, activation)
     return u, logp, v_r, v_c, key
 
 
 @partial(jax.jit, static_argnames=("activation",))
-def values(params: Params, obs_n: jax.Array, activation: str):
-    return critic_value(params.reward_critic, obs_n, activation), critic_value(params.cost_critic, obs_n, activation)
+def values(params: Params, critic_in: jax.Array, activation: str):
+    return critic_value(params.reward_critic, critic_in, activation), critic_value(params.cost_critic, critic_in, activation)
 
 
 def gae(rewards, values_t, next_values, terminated, done, gamma, lam):
@@ -163,8 +166,8 @@ def make_update_pass(cfg: TrainConfig, actor_opt, critic_opt):
         params, opt = carry
         mb = jax.tree_util.tree_map(lambda x: x[idx], batch)
         la, ga = jax.value_and_grad(actor_loss)(params.actor, mb)
-        lr, gr = jax.value_and_grad(critic_loss)(params.reward_critic, mb.obs_n, mb.target_r)
-        lc, gc = jax.value_and_grad(critic_loss)(params.cost_critic, mb.obs_n, mb.target_c)
+        lr, gr = jax.value_and_grad(critic_loss)(params.reward_critic, mb.critic_in, mb.target_r)
+        lc, gc = jax.value_and_grad(critic_loss)(params.cost_critic, mb.critic_in, mb.target_c)
         ua, oa = actor_opt.update(ga, opt.actor, params.actor)
         ur, orc = critic_opt.update(gr, opt.reward_critic, params.reward_critic)
         uc, occ = critic_opt.update(gc, opt.cost_critic, params.cost_critic)

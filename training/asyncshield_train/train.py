@@ -71,7 +71,11 @@ class Trainer:
         key = jax.random.PRNGKey(cfg.run.seed)
         key, init_key = jax.random.split(key)
         self.key = key
-        self.params = init_params(init_key, cfg, self.obs_dim, self.act_dim)
+        self.privileged = cfg.model.privileged_critic
+        if self.privileged and getattr(self.env, "privileged_dim", None) is None:
+            raise ValueError("model.privileged_critic needs an env with a privileged state (the Rust VecEnv)")
+        self.priv_dim = int(self.env.privileged_dim) if self.privileged else 0
+        self.params = init_params(init_key, cfg, self.obs_dim, self.act_dim, self.obs_dim + self.priv_dim)
         self.actor_opt, self.critic_opt = make_optimizers(cfg)
         self.opt = OptStates(
             self.actor_opt.init(self.params.actor),
@@ -82,6 +86,7 @@ class Trainer:
         lg = cfg.lagrange
         self.lagrange = Lagrange(lg.cost_limit, lg.multiplier_init, lg.lambda_lr, lg.enabled)
         self.norm = RunningNormalizer(self.obs_dim, cfg.ppo.obs_clip, cfg.model.mirror_symmetric)
+        self.priv_norm = RunningNormalizer(self.priv_dim, cfg.ppo.obs_clip) if self.privileged else None
         window = lg.episode_window
         self.episodes = {k: deque(maxlen=window) for k in ("return", "cost", "length", "success", "collision")}
         self.episodes_total = 0
@@ -89,6 +94,7 @@ class Trainer:
         self.env_steps = 0
         self.wall_s = 0.0
         self.obs = self.env.reset(cfg.run.seed)
+        self.priv = self.env.privileged() if self.privileged else None
         self.log = RunLog(run_dir, tensorboard=tensorboard)
 
     # --- persistence -------------------------------------------------------------------------------------
@@ -99,6 +105,7 @@ class Trainer:
             "opt": self.opt,
             "lagrange": self.lagrange.state_dict(),
             "normalizer": self.norm.state_dict(),
+            "privileged_normalizer": self.priv_norm.state_dict() if self.priv_norm else None,
             "key": self.key,
             "epoch": self.epoch,
             "env_steps": self.env_steps,
@@ -112,6 +119,8 @@ class Trainer:
         self.opt = OptStates(*checkpoint.to_device(tuple(state["opt"])))
         self.lagrange.load_state_dict(state["lagrange"])
         self.norm = RunningNormalizer.from_state_dict(state["normalizer"])
+        if self.privileged:
+            self.priv_norm = RunningNormalizer.from_state_dict(state["privileged_normalizer"])
         self.key = checkpoint.to_device(state["key"])
         self.epoch, self.env_steps, self.wall_s = state["epoch"], state["env_steps"], state["wall_s"]
         for k, v in state["episodes"].items():
@@ -119,6 +128,7 @@ class Trainer:
         self.episodes_total = state["episodes_total"]
         # The worlds restart from a seed derived from the epoch, so a resumed run is reproducible too.
         self.obs = self.env.reset(self.cfg.run.seed + 1_000_003 * self.epoch)
+        self.priv = self.env.privileged() if self.privileged else None
 
     def save_checkpoint(self) -> Path:
         path = self.run_dir / "last.ckpt"
@@ -143,10 +153,17 @@ class Trainer:
         }
 
     # --- one epoch ---------------------------------------------------------------------------------------
+    def critic_input(self, obs_n: np.ndarray, priv: np.ndarray | None) -> np.ndarray:
+        """What the critics see: the normalised observation, with the normalised privileged state appended."""
+        if not self.privileged:
+            return obs_n
+        return np.concatenate([obs_n, self.priv_norm.normalize(priv)], axis=-1)
+
     def collect(self):
         cfg, T, N = self.cfg, self.cfg.rollout_len, self.cfg.run.num_envs
         buf_obs = np.zeros((T, N, self.obs_dim), np.float32)
         buf_u = np.zeros((T, N, self.act_dim), np.float32)
+        buf_critic = np.zeros((T, N, self.obs_dim + self.priv_dim), np.float32) if self.privileged else None
         buf = {k: np.zeros((T, N), np.float32) for k in ("logp", "v_r", "v_c", "r", "c", "term", "done")}
         next_v_r = np.zeros((T, N), np.float32)
         next_v_c = np.zeros((T, N), np.float32)
@@ -154,25 +171,35 @@ class Trainer:
         for t in range(T):
             self.norm.update(self.obs)
             obs_n = self.norm.normalize(self.obs)
-            u, logp, v_r, v_c, self.key = act(self.params, obs_n, self.key, activation, mirror_symmetric)
+            if self.privileged:
+                self.priv_norm.update(self.priv)
+            critic_in = self.critic_input(obs_n, self.priv)
+            u, logp, v_r, v_c, self.key = act(self.params, obs_n, critic_in, self.key, activation, mirror_symmetric)
             u, logp, v_r, v_c = jax.device_get((u, logp, v_r, v_c))
             action = subgoal(
                 u, self.obs, np.float32(self.subgoal_max_m), self.residual_index, self.correction_max_m
             ).astype(np.float32)
             obs, reward, cost, terminated, truncated, info = self.env.step(action)
             buf_obs[t], buf_u[t] = obs_n, u
+            if self.privileged:
+                buf_critic[t] = critic_in
             buf["logp"][t], buf["v_r"][t], buf["v_c"][t] = logp, v_r, v_c
             buf["r"][t], buf["c"][t] = reward, cost
             buf["term"][t] = terminated
             buf["done"][t] = terminated | truncated
             if truncated.any():
                 fin = self.norm.normalize(info["final_obs"][truncated])
+                if self.privileged:
+                    fin = self.critic_input(fin, info["final_privileged"][truncated])
                 fv_r, fv_c = jax.device_get(values(self.params, fin, activation))
                 next_v_r[t, truncated], next_v_c[t, truncated] = fv_r, fv_c
             self._record_episodes(info)
             self.obs = obs
+            if self.privileged:
+                self.priv = info["privileged"]
         # V(s_{t+1}) for non-final steps is the next step's stored value; the last step bootstraps from now.
-        last_v_r, last_v_c = jax.device_get(values(self.params, self.norm.normalize(self.obs), activation))
+        last_in = self.critic_input(self.norm.normalize(self.obs), self.priv)
+        last_v_r, last_v_c = jax.device_get(values(self.params, last_in, activation))
         cont = 1.0 - buf["done"]
         next_v_r[:-1] = np.where(cont[:-1] > 0, buf["v_r"][1:], next_v_r[:-1])
         next_v_c[:-1] = np.where(cont[:-1] > 0, buf["v_c"][1:], next_v_c[:-1])
@@ -183,7 +210,9 @@ class Trainer:
         adv_c, ret_c = gae(buf["c"], buf["v_c"], next_v_c, buf["term"], buf["done"], g, lam)
         self.env_steps += T * N
         flat = lambda x: x.reshape(T * N, *x.shape[2:])  # noqa: E731
-        return flat(buf_obs), flat(buf_u), flat(buf["logp"]), flat(adv_r), flat(adv_c), flat(ret_r), flat(ret_c)
+        critic = flat(buf_critic) if self.privileged else flat(buf_obs)
+        return (flat(buf_obs), flat(buf_u), flat(buf["logp"]), flat(adv_r), flat(adv_c), flat(ret_r), flat(ret_c),
+                critic)
 
     def _record_episodes(self, info: dict) -> None:
         done = info["episode_done"]
@@ -211,7 +240,7 @@ class Trainer:
     def train_epoch(self) -> dict:
         cfg = self.cfg
         t0 = time.perf_counter()
-        obs_n, u, logp, adv_r, adv_c, ret_r, ret_c = self.collect()
+        obs_n, u, logp, adv_r, adv_c, ret_r, ret_c, critic_in = self.collect()
         t1 = time.perf_counter()
         # λ first (OmniSafe), from the raw mean episode cost of the last `episode_window` episodes.
         j_c = self.mean_episode("cost")
@@ -221,7 +250,7 @@ class Trainer:
         adv = policy_advantage(adv_r, adv_c, penalty)
         actor_lr = cfg.ppo.actor_lr * max(0.0, 1.0 - self.budget_used())
         self.opt = set_actor_lr(self.opt, actor_lr)
-        batch = Batch(*(jax.numpy.asarray(x) for x in (obs_n, u, logp, adv, ret_r, ret_c)))
+        batch = Batch(*(jax.numpy.asarray(x) for x in (obs_n, u, logp, adv, ret_r, ret_c, critic_in)))
         self.key, sub = jax.random.split(self.key)
         self.params, self.opt, stats = update(cfg, self.update_pass, self.params, self.opt, batch, sub)
         t2 = time.perf_counter()

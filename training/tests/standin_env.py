@@ -74,6 +74,13 @@ class StandInVecEnv:
         return (feats.astype(np.float32), base.astype(np.float32), expert.astype(np.float32), has_base,
                 has_label)
 
+    # Privileged critic state (model.privileged_critic): what the observation does not show, the goal and the
+    # obstacle relative to the robot.
+    privileged_dim = 4
+
+    def privileged(self) -> np.ndarray:
+        return np.concatenate([self.goal - self.pos, self.obstacle - self.pos], axis=1).astype(np.float32)
+
     def step(self, actions: np.ndarray):
         actions = np.clip(np.asarray(actions, np.float64), -1, 1)
         before = np.linalg.norm(self.goal - self.pos, axis=1)
@@ -90,9 +97,10 @@ class StandInVecEnv:
         truncated = ~terminated & (self.t >= self.horizon)
         done = terminated | truncated
         final_obs = self._obs()
-        info = {"final_obs": final_obs, "episode_done": done, "episode_return": self.ret.copy(),
+        info = {"final_obs": final_obs, "final_privileged": self.privileged(), "episode_done": done, "episode_return": self.ret.copy(),
                 "episode_cost": self.cst.copy(), "episode_length": self.t.copy(), "success": success,
                 "collision": clearance < 0}
         for i in np.flatnonzero(done):
             self._reset_one(i)
+        info["privileged"] = self.privileged()
         return self._obs(), reward, cost, terminated, truncated, info

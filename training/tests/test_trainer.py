@@ -10,7 +10,7 @@ from standin_env import StandInVecEnv
 
 from asyncshield_train import checkpoint
 from asyncshield_train.config import ConfigError, load_config
-from asyncshield_train.ppo_lag import Lagrange, gae, policy_advantage
+from asyncshield_train.ppo_lag import Lagrange, act, gae, policy_advantage
 from asyncshield_train.train import Trainer
 
 CONFIG = Path(__file__).parents[1] / "configs" / "ppo_lag.toml"
@@ -112,3 +112,43 @@ def test_checkpoint_resume_restores_the_exact_state(tmp_path):
     np.testing.assert_array_equal(resumed.norm.mean, first.norm.mean)
     resumed.run(progress=False)  # continues to the configured 2 epochs
     assert resumed.epoch == 2
+
+
+def test_a_privileged_critic_sees_the_ground_truth_and_the_policy_does_not(tmp_path):
+    trainer = tiny_trainer(tmp_path, "model.privileged_critic=true")
+    obs_dim, priv_dim = trainer.obs_dim, StandInVecEnv.privileged_dim
+    assert trainer.params.actor["mlp"][0]["w"].shape[0] == obs_dim
+    for critic in (trainer.params.reward_critic, trainer.params.cost_critic):
+        assert critic[0]["w"].shape[0] == obs_dim + priv_dim
+    before = leaves(trainer.params)
+    trainer.run(progress=False)
+    assert all(not np.array_equal(b, a) for b, a in zip(before, leaves(trainer.params)))
+    # Another privileged state moves both values and neither the action nor its probability.
+    obs_n = trainer.norm.normalize(trainer.obs)
+    key = jax.random.PRNGKey(0)
+    one = act(trainer.params, obs_n, trainer.critic_input(obs_n, trainer.priv), key, "tanh", True)
+    other = act(trainer.params, obs_n, trainer.critic_input(obs_n, trainer.priv + 1.0), key, "tanh", True)
+    np.testing.assert_array_equal(one[0], other[0])
+    np.testing.assert_array_equal(one[1], other[1])
+    assert not np.allclose(one[2], other[2]) and not np.allclose(one[3], other[3])
+    # The deployable bundle is the actor on the observation alone.
+    bundle = trainer.policy_bundle()
+    assert bundle["obs_mean"].shape == (obs_dim,) and "reward_critic" not in bundle
+
+
+def test_a_privileged_critic_resumes_its_normaliser(tmp_path):
+    first = tiny_trainer(tmp_path / "a", "model.privileged_critic=true", "run.total_steps=256")
+    first.run(progress=False)
+    resumed = tiny_trainer(tmp_path / "b", "model.privileged_critic=true")
+    resumed.load_state_dict(checkpoint.load(first.save_checkpoint()))
+    np.testing.assert_array_equal(resumed.priv_norm.mean, first.priv_norm.mean)
+    assert resumed.priv.shape == (4, StandInVecEnv.privileged_dim)
+
+
+def test_a_privileged_critic_needs_an_env_with_a_privileged_state(tmp_path):
+    class Plain(StandInVecEnv):
+        privileged_dim = None
+
+    cfg = load_config(CONFIG, [*TINY, "model.privileged_critic=true"])
+    with pytest.raises(ValueError, match="privileged"):
+        Trainer(cfg, tmp_path, env_factory=lambda c: Plain(c.run.num_envs), tensorboard=False)

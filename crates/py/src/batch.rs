@@ -26,6 +26,8 @@ pub const OBS_DIM: usize = OBS_LEN;
 pub const ACT_DIM: usize = 2;
 /// Largest sub-goal norm the simulator executes, m.
 pub const SUBGOAL_MAX_M: f64 = asyncshield_sim::env::SUBGOAL_MAX_M;
+/// Length of the privileged critic state (ground truth the critics see and the policy never does).
+pub const PRIVILEGED_DIM: usize = asyncshield_sim::env::PRIVILEGED_LEN;
 /// Length of the A2C2 head's input (the simulator's feature builder).
 pub const A2C2_FEATURE_DIM: usize = A2C2_DIM;
 
@@ -88,6 +90,9 @@ impl StepBuffers {
         sim.truncated.extend_from_slice(&other_sim.truncated);
         sim.final_obs.extend_from_slice(&other_sim.final_obs);
         sim.clearance_m.extend_from_slice(&other_sim.clearance_m);
+        sim.privileged.extend_from_slice(&other_sim.privileged);
+        sim.final_privileged
+            .extend_from_slice(&other_sim.final_privileged);
         self.episode_done.extend_from_slice(&other.episode_done);
         self.success.extend_from_slice(&other.success);
         self.collision.extend_from_slice(&other.collision);
@@ -313,6 +318,15 @@ impl Batch {
             shard.env.reset(seed, obs);
         }
         obs
+    }
+
+    /// Every world's privileged critic state now (`N·PRIVILEGED_LEN`; after `reset`, as `step` returns it).
+    pub fn privileged(&self) -> Vec<f32> {
+        let mut out = vec![0.0; self.num_envs * PRIVILEGED_DIM];
+        for (shard, out) in self.shards.iter().zip(out.chunks_exact_mut(PRIVILEGED_DIM)) {
+            shard.env.privileged(out);
+        }
+        out
     }
 
     /// Steps every world; `actions` holds `N·2` floats.

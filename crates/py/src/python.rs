@@ -102,6 +102,17 @@ impl PyVecEnv {
         self.batch.metadata()
     }
 
+    /// Length of the privileged critic state (`info["privileged"]`, `info["final_privileged"]`).
+    #[getter]
+    fn privileged_dim(&self) -> usize {
+        crate::batch::PRIVILEGED_DIM
+    }
+
+    /// Every world's privileged critic state now, `[N, privileged_dim]` (ground truth for the critics only).
+    fn privileged<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f32>>> {
+        to_2d(py, self.batch.privileged(), crate::batch::PRIVILEGED_DIM)
+    }
+
     /// Resets every world; returns the first observations `[N, 160]`.
     fn reset<'py>(&mut self, py: Python<'py>, seed: u64) -> PyResult<Bound<'py, PyArray2<f32>>> {
         let obs = py.detach(|| self.batch.reset(seed));
@@ -132,6 +143,14 @@ impl PyVecEnv {
             to_2d(py, out.sim.final_obs, crate::batch::OBS_DIM)?,
         )?;
         info.set_item("clearance_m", out.sim.clearance_m.into_pyarray(py))?;
+        info.set_item(
+            "privileged",
+            to_2d(py, out.sim.privileged, crate::batch::PRIVILEGED_DIM)?,
+        )?;
+        info.set_item(
+            "final_privileged",
+            to_2d(py, out.sim.final_privileged, crate::batch::PRIVILEGED_DIM)?,
+        )?;
         info.set_item("episode_done", out.episode_done.into_pyarray(py))?;
         info.set_item("success", out.success.into_pyarray(py))?;
         info.set_item("collision", out.collision.into_pyarray(py))?;

@@ -36,6 +36,17 @@ pub const SUBGOAL_MAX_M: f64 = 1.0;
 /// The length of an observation.
 pub const OBSERVATION_LEN: usize = OBS_LEN;
 
+/// Obstacles the privileged critic state describes (the nearest, by distance from the robot's centre).
+pub const PRIVILEGED_OBSTACLES: usize = 6;
+/// Floats per obstacle in the privileged state: present, x, y, vx, vy (robot frame), surface distance,
+/// bounding radius, dynamic.
+const PRIVILEGED_PER_OBSTACLE: usize = 8;
+/// Length of the privileged critic state: goal (x, y) in the robot frame, fraction of the step budget left,
+/// wall distance, then [`PRIVILEGED_OBSTACLES`] obstacles.
+pub const PRIVILEGED_LEN: usize = 4 + PRIVILEGED_OBSTACLES * PRIVILEGED_PER_OBSTACLE;
+/// What an absent obstacle's distance reads, m (beyond the LiDAR's range).
+const PRIVILEGED_FAR_M: f64 = 10.0;
+
 /// The A2C2 side channel of one world: the Naive base the head corrects and the demonstrator it learns from.
 #[derive(Debug, Clone, Default)]
 struct A2c2State {
@@ -261,6 +272,61 @@ impl Env {
         })
     }
 
+    /// Ground truth for the critics only (asymmetric actor-critic; never an input of the deployed policy):
+    /// what decides the value but is not in the observation — where the goal is, how much of the step
+    /// budget is left, and the nearest obstacles' true positions and velocities, in the robot's true frame.
+    pub fn privileged(&self) -> [f32; PRIVILEGED_LEN] {
+        let mut out = [0.0f32; PRIVILEGED_LEN];
+        let pose = self.episode.ground_truth();
+        let world = self.episode.world();
+        let centre = Point::from(pose.translation.vector);
+        let goal = pose.inverse_transform_point(&world.goal());
+        let max_steps = self.episode.scenario().max_steps().max(1);
+        let left = max_steps.saturating_sub(self.episode.steps()) as f64 / max_steps as f64;
+        let head = [goal.x, goal.y, left, world.bounds().wall_distance(&centre)];
+        for (o, v) in out.iter_mut().zip(head) {
+            *o = v as f32;
+        }
+        let radius_m = self.trained_radius_m;
+        let mut near: Vec<(f64, &crate::world::Obstacle)> = world
+            .obstacles()
+            .iter()
+            .map(|o| (o.distance_to_point(&centre) - radius_m, o))
+            .collect();
+        near.sort_by(|a, b| a.0.total_cmp(&b.0));
+        for k in 0..PRIVILEGED_OBSTACLES {
+            let slot =
+                &mut out[4 + k * PRIVILEGED_PER_OBSTACLE..4 + (k + 1) * PRIVILEGED_PER_OBSTACLE];
+            let Some(&(distance_m, o)) = near.get(k) else {
+                slot[5] = PRIVILEGED_FAR_M as f32;
+                continue;
+            };
+            let at = pose.inverse_transform_point(&Point::from(o.pose().translation.vector));
+            let (vx, vy) = o.walk().map_or((0.0, 0.0), |w| {
+                let v = nalgebra::Vector2::new(
+                    w.speed_mps * w.heading_rad.cos(),
+                    w.speed_mps * w.heading_rad.sin(),
+                );
+                let v = pose.rotation.inverse() * v;
+                (v.x, v.y)
+            });
+            let values = [
+                1.0,
+                at.x,
+                at.y,
+                vx,
+                vy,
+                distance_m.min(PRIVILEGED_FAR_M),
+                o.bounding_radius_m(),
+                f64::from(u8::from(o.is_dynamic())),
+            ];
+            for (s, v) in slot.iter_mut().zip(values) {
+                *s = v as f32;
+            }
+        }
+        out
+    }
+
     /// The latest scan's bins (zeros before the first).
     fn bins(&self) -> &LidarBins {
         const NO_SCAN: LidarBins = [0.0; LIDAR_BINS];
@@ -348,6 +414,10 @@ pub struct VecStepBuffers {
     pub final_obs: Vec<f32>,
     /// LiDAR clearance `d_min` the cost used, m.
     pub clearance_m: Vec<f32>,
+    /// `n·PRIVILEGED_LEN` privileged critic states after the step (the next episode's first where one ended).
+    pub privileged: Vec<f32>,
+    /// `n·PRIVILEGED_LEN` privileged critic states of the state `final_obs` describes.
+    pub final_privileged: Vec<f32>,
 }
 
 impl VecStepBuffers {
@@ -361,6 +431,8 @@ impl VecStepBuffers {
             truncated: vec![false; n],
             final_obs: vec![0.0; n * OBS_LEN],
             clearance_m: vec![0.0; n],
+            privileged: vec![0.0; n * PRIVILEGED_LEN],
+            final_privileged: vec![0.0; n * PRIVILEGED_LEN],
         }
     }
 }
@@ -514,6 +586,8 @@ impl VecEnv {
             truncated,
             final_obs,
             clearance_m,
+            privileged,
+            final_privileged,
         } = out;
         let n = self.envs.len();
         assert_eq!(actions.len(), 2 * n, "actions must hold n·2 floats");
@@ -541,13 +615,35 @@ impl VecEnv {
             truncated[i] = out.truncated;
             clearance_m[i] = out.clearance_m as f32;
             final_obs[i * OBS_LEN..(i + 1) * OBS_LEN].copy_from_slice(&out.obs);
+            let p = i * PRIVILEGED_LEN..(i + 1) * PRIVILEGED_LEN;
+            final_privileged[p.clone()].copy_from_slice(&self.envs[i].privileged());
             self.outcomes[i] = out.outcome;
             let next = if out.outcome.is_some() {
-                self.reset_world(i)
+                let next = self.reset_world(i);
+                privileged[p].copy_from_slice(&self.envs[i].privileged());
+                next
             } else {
+                privileged[p].copy_from_slice(
+                    &final_privileged[i * PRIVILEGED_LEN..(i + 1) * PRIVILEGED_LEN],
+                );
                 out.obs
             };
             obs[i * OBS_LEN..(i + 1) * OBS_LEN].copy_from_slice(&next);
+        }
+    }
+
+    /// Writes every world's current privileged critic state ([`Env::privileged`]; `n·PRIVILEGED_LEN`).
+    ///
+    /// # Panics
+    /// When `out.len() != n·PRIVILEGED_LEN`.
+    pub fn privileged(&self, out: &mut [f32]) {
+        assert_eq!(
+            out.len(),
+            self.envs.len() * PRIVILEGED_LEN,
+            "out must hold n·PRIVILEGED_LEN floats"
+        );
+        for (chunk, env) in out.chunks_exact_mut(PRIVILEGED_LEN).zip(&self.envs) {
+            chunk.copy_from_slice(&env.privileged());
         }
     }
 
@@ -618,6 +714,84 @@ mod tests {
             "an intent arrives within 10 s"
         );
         assert!(a[0][10..].iter().all(|&v| (0.0..=5.0).contains(&v)));
+    }
+
+    #[test]
+    fn the_privileged_state_is_the_ground_truth_in_the_robot_frame() {
+        let slot = |p: &[f32; PRIVILEGED_LEN], k: usize| {
+            let s = &p[4 + k * PRIVILEGED_PER_OBSTACLE..4 + (k + 1) * PRIVILEGED_PER_OBSTACLE];
+            [s[0], s[1], s[2], s[3], s[4], s[5], s[6], s[7]].map(f64::from)
+        };
+        let (mut checked, mut hits) = (0, 0);
+        for seed in 0..8 {
+            let mut env = Env::new(&scenario(), seed).unwrap();
+            let before = env.privileged();
+            let pose = env.episode().ground_truth();
+            let world = env.episode().world();
+            let centre = Point::from(pose.translation.vector);
+            let goal_m = (world.goal() - centre).norm();
+            assert!((f64::from(before[0]).hypot(f64::from(before[1])) - goal_m).abs() < 1e-4);
+            assert_eq!(before[2], 1.0, "the whole step budget is left at the start");
+            let surfaces: Vec<f64> = (0..PRIVILEGED_OBSTACLES)
+                .map(|k| slot(&before, k)[5])
+                .collect();
+            assert!(
+                surfaces.windows(2).all(|w| w[0] <= w[1]),
+                "nearest first: {surfaces:?}"
+            );
+            // Every slot's position, put back into the world frame, is an obstacle's centre.
+            for k in 0..PRIVILEGED_OBSTACLES {
+                let s = slot(&before, k);
+                assert_eq!(
+                    s[0], 1.0,
+                    "paper-train has more than {PRIVILEGED_OBSTACLES} obstacles"
+                );
+                let at = pose.transform_point(&Point::new(s[1], s[2]));
+                assert!(
+                    world
+                        .obstacles()
+                        .iter()
+                        .any(|o| { (Point::from(o.pose().translation.vector) - at).norm() < 1e-4 })
+                );
+            }
+            // The velocities predict where the dynamic obstacles are one tick later (compared in the world
+            // frame, so the robot's own motion does not count): a sign or frame error would miss by the whole
+            // displacement.
+            let dt_s = env.episode().scenario().control_period_s();
+            // Obstacles whose walk segment ends within the tick redraw their speed; they are left out.
+            let steady: Vec<Point> = world
+                .obstacles()
+                .iter()
+                .filter(|o| o.walk().is_some_and(|w| w.segment_left_s > dt_s))
+                .map(|o| Point::from(o.pose().translation.vector))
+                .collect();
+            let _ = env.step([0.0, 0.0]);
+            let after = env.privileged();
+            let pose_after = env.episode().ground_truth();
+            for k in (0..PRIVILEGED_OBSTACLES).filter(|&k| slot(&before, k)[7] == 1.0) {
+                let s = slot(&before, k);
+                let was = pose.transform_point(&Point::new(s[1], s[2]));
+                let moved_m = s[3].hypot(s[4]) * dt_s;
+                if moved_m < 0.005 || !steady.iter().any(|p| (p - was).norm() < 1e-4) {
+                    continue;
+                }
+                let predicted =
+                    pose.transform_point(&Point::new(s[1] + s[3] * dt_s, s[2] + s[4] * dt_s));
+                let miss_m = (0..PRIVILEGED_OBSTACLES)
+                    .map(|j| slot(&after, j))
+                    .map(|a| {
+                        (pose_after.transform_point(&Point::new(a[1], a[2])) - predicted).norm()
+                    })
+                    .fold(f64::INFINITY, f64::min);
+                checked += 1;
+                hits += usize::from(miss_m < 0.1 * moved_m);
+            }
+        }
+        // A move blocked within the tick (a static obstacle, a keep-out) is the world's, not the state's.
+        assert!(
+            checked >= 10 && hits * 10 >= checked * 9,
+            "{hits} of {checked} moves predicted"
+        );
     }
 
     #[test]
