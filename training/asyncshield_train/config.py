@@ -32,6 +32,8 @@ class RunConfig:
 class EnvConfig:
     scenario: str = "paper-train"
     threads: int = 2
+    # Core's braking-distance governor behind the controller in every training world (the daemon's default).
+    governor: bool = False
 
 
 @dataclass

@@ -5,6 +5,7 @@ two profiles kept as `selected.pkl`. The evaluation seeds 0..600 are never touch
 
     python -m asyncshield_train.select runs/full0                 # the full method (`--method asyncshield`)
     python -m asyncshield_train.select runs/nosafe0 --method no-safety
+    python -m asyncshield_train.select runs/full0 --method asyncshield-governor   # behind core's governor
 
 Writes `validation.csv` (one row per snapshot) and `validation_curve.png` into the run directory.
 """
@@ -25,8 +26,8 @@ from .export import export_onnx
 
 SCENARIOS = ("paper-eval-ideal", "paper-eval-mixed")
 # Each learned method of the harness: its model flag and its name in results.json.
-MODEL_FLAGS = {"asyncshield": "--model", "no-safety": "--model-nosafety"}
-RESULT_NAMES = {"asyncshield": "AsyncShield", "no-safety": "NoSafety"}
+MODEL_FLAGS = {"asyncshield": "--model", "asyncshield-governor": "--model", "no-safety": "--model-nosafety"}
+RESULT_NAMES = {"asyncshield": "AsyncShield", "asyncshield-governor": "AsyncShieldGovernor", "no-safety": "NoSafety"}
 
 
 def default_sim() -> Path:

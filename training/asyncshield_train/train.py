@@ -46,7 +46,8 @@ from .ppo_lag import (
 def make_rust_env(cfg: TrainConfig):
     from .envs import make_vec_env
 
-    return make_vec_env(cfg.env.scenario, cfg.run.num_envs, threads=cfg.env.threads)
+    return make_vec_env(cfg.env.scenario, cfg.run.num_envs, threads=cfg.env.threads, governor=cfg.env.governor,
+                        privileged=cfg.model.privileged_critic)
 
 
 class Trainer:

@@ -99,3 +99,39 @@ def test_gymnasium_env_passes_check_env():
     assert env.observation_space.contains(obs)
     obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
     assert "cost" in info and isinstance(reward, float)
+
+
+def test_privileged_state_follows_the_step_convention():
+    plain = asyncshield_env.VecEnv(SCENARIO, N)
+    plain.reset(3)
+    assert "privileged" not in plain.step(np.zeros((N, 2), np.float32))[5]  # not computed unless asked for
+    env = asyncshield_env.VecEnv(SCENARIO, N, privileged=True)
+    env.reset(3)
+    first = env.privileged()
+    assert first.shape == (N, env.privileged_dim) and first.dtype == np.float32
+    np.testing.assert_array_equal(first[:, 2], 1.0)  # the whole step budget is left
+    for _ in range(2000):
+        _, _, _, term, trunc, info = env.step(np.tile([[env.subgoal_max_m, 0.0]], (N, 1)).astype(np.float32))
+        done = term | trunc
+        # Where an episode ended, "privileged" already describes the next one and "final_privileged" the last.
+        np.testing.assert_array_equal(info["privileged"][done, 2], 1.0)
+        assert (info["final_privileged"][done, 2] < 1.0).all()
+        np.testing.assert_array_equal(info["privileged"][~done], info["final_privileged"][~done])
+        if done.any():
+            return
+    pytest.fail("no episode ended")
+
+
+def test_the_governor_option_brakes_blind_drives():
+    def collisions(governor: bool) -> int:
+        env = asyncshield_env.VecEnv(SCENARIO, N, governor=governor)
+        env.reset(11)
+        crashed = finished = 0
+        while finished < 12:
+            _, _, _, _, _, info = env.step(np.tile([[env.subgoal_max_m, 0.0]], (N, 1)).astype(np.float32))
+            finished += int(info["episode_done"].sum())
+            crashed += int(info["collision"][info["episode_done"]].sum())
+        return crashed
+
+    blind, governed = collisions(False), collisions(True)
+    assert blind >= 6 and governed * 2 <= blind, (blind, governed)

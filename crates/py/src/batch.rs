@@ -69,9 +69,13 @@ pub struct StepBuffers {
 }
 
 impl StepBuffers {
-    fn zeroed(n: usize) -> Self {
+    fn zeroed(n: usize, privileged: bool) -> Self {
         Self {
-            sim: VecStepBuffers::zeroed(n),
+            sim: if privileged {
+                VecStepBuffers::with_privileged(n)
+            } else {
+                VecStepBuffers::zeroed(n)
+            },
             episode_done: vec![false; n],
             success: vec![false; n],
             collision: vec![false; n],
@@ -100,6 +104,17 @@ impl StepBuffers {
         self.episode_cost.extend_from_slice(&other.episode_cost);
         self.episode_length.extend_from_slice(&other.episode_length);
     }
+}
+
+/// What a [`Batch`]'s worlds do besides the plain training step.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct BatchOptions {
+    /// Run the A2C2 side channel ([`Batch::a2c2_state`]).
+    pub a2c2: bool,
+    /// Put core's braking-distance governor behind the controller in every world.
+    pub governor: bool,
+    /// Return the privileged critic states with every step ([`StepBuffers`]' `sim.privileged`).
+    pub privileged: bool,
 }
 
 /// Names of the simulator's scenario presets.
@@ -187,9 +202,9 @@ impl Batch {
         scenario: &str,
         num_envs: usize,
         threads: usize,
-        a2c2: bool,
+        options: BatchOptions,
     ) -> Result<Self, BatchError> {
-        Self::with_overrides(scenario, &[], num_envs, threads, a2c2)
+        Self::with_overrides(scenario, &[], num_envs, threads, options)
     }
 
     /// [`Self::new`] with `overrides` (`dotted.key=value`, as `Scenario::load_with` takes them) applied to
@@ -202,7 +217,7 @@ impl Batch {
         overrides: &[String],
         num_envs: usize,
         threads: usize,
-        a2c2: bool,
+        options: BatchOptions,
     ) -> Result<Self, BatchError> {
         if num_envs == 0 || threads == 0 {
             return Err(BatchError::Invalid(format!(
@@ -229,12 +244,15 @@ impl Batch {
         for world in 0..num_envs {
             let mut env = VecEnv::new_worlds(loaded.clone(), world..world + 1)
                 .map_err(|e| scenario_err(&e))?;
-            if a2c2 {
+            if options.a2c2 {
                 env.enable_a2c2();
+            }
+            if options.governor {
+                env.enable_governor();
             }
             shards.push(Shard {
                 env,
-                out: StepBuffers::zeroed(1),
+                out: StepBuffers::zeroed(1, options.privileged),
             });
         }
         let trained_radius_m = shards[0].env.trained_radius_m();
@@ -243,7 +261,7 @@ impl Batch {
             pool,
             num_envs,
             trained_radius_m,
-            a2c2,
+            a2c2: options.a2c2,
         })
     }
 
@@ -365,7 +383,8 @@ mod tests {
     use super::*;
 
     fn rollout(threads: usize, seed: u64, steps: usize) -> Vec<StepBuffers> {
-        let mut batch = Batch::new("paper-train", 4, threads, false).expect("preset loads");
+        let mut batch =
+            Batch::new("paper-train", 4, threads, BatchOptions::default()).expect("preset loads");
         batch.reset(seed);
         (0..steps)
             .map(|t| {
@@ -402,7 +421,7 @@ mod tests {
 
     #[test]
     fn metadata_satisfies_the_core_loader() {
-        let batch = Batch::new("paper-train", 1, 1, false).expect("preset loads");
+        let batch = Batch::new("paper-train", 1, 1, BatchOptions::default()).expect("preset loads");
         let meta = batch.metadata();
         let parsed = asyncshield_core::policy::ModelMetadata::from_entries(
             meta.iter().map(|(k, v)| (k.as_str(), v.as_str())),
@@ -415,22 +434,32 @@ mod tests {
     #[test]
     fn bad_arguments_are_errors() {
         assert!(matches!(
-            Batch::new("no-such-scenario", 1, 1, false),
+            Batch::new("no-such-scenario", 1, 1, BatchOptions::default()),
             Err(BatchError::Scenario { .. })
         ));
         assert!(matches!(
-            Batch::new("paper-train", 0, 1, false),
+            Batch::new("paper-train", 0, 1, BatchOptions::default()),
             Err(BatchError::Invalid(_))
         ));
-        let mut plain = Batch::new("paper-train", 1, 1, false).expect("preset loads");
+        let mut plain =
+            Batch::new("paper-train", 1, 1, BatchOptions::default()).expect("preset loads");
         assert!(matches!(plain.a2c2_state(), Err(BatchError::Invalid(_))));
     }
 
     #[test]
     fn a2c2_samples_carry_the_base_and_a_label() {
         let overrides = ["network.profile=\"mixed\"".to_owned()];
-        let mut batch =
-            Batch::with_overrides("paper-train", &overrides, 2, 2, true).expect("preset loads");
+        let mut batch = Batch::with_overrides(
+            "paper-train",
+            &overrides,
+            2,
+            2,
+            BatchOptions {
+                a2c2: true,
+                ..BatchOptions::default()
+            },
+        )
+        .expect("preset loads");
         batch.reset(1);
         let (mut labelled, mut based) = (0, 0);
         for _ in 0..40 {
@@ -452,7 +481,16 @@ mod tests {
             "{labelled} labels, {based} bases"
         );
         assert!(matches!(
-            Batch::with_overrides("paper-train", &["network.profile=".to_owned()], 1, 1, true),
+            Batch::with_overrides(
+                "paper-train",
+                &["network.profile=".to_owned()],
+                1,
+                1,
+                BatchOptions {
+                    a2c2: true,
+                    ..BatchOptions::default()
+                }
+            ),
             Err(BatchError::Scenario { .. })
         ));
     }

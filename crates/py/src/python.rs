@@ -12,7 +12,7 @@ use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
-use crate::batch::{Batch, BatchError, StepBuffers};
+use crate::batch::{Batch, BatchError, BatchOptions, StepBuffers};
 
 impl From<BatchError> for PyErr {
     fn from(err: BatchError) -> Self {
@@ -20,11 +20,14 @@ impl From<BatchError> for PyErr {
     }
 }
 
-/// `VecEnv(scenario, num_envs, threads=1, a2c2=False, overrides=[])`: `num_envs` worlds of a scenario
+/// `VecEnv(scenario, num_envs, threads=1, a2c2=False, overrides=[], governor=False, privileged=False)`: `num_envs` worlds of a scenario
 /// (preset name or TOML path, with `dotted.key=value` overrides). `reset(seed) -> obs[N,160]`; `step(actions[N,2]) -> (obs, reward, cost, terminated,
 /// truncated, info)` with same-step auto-reset (`info["final_obs"]` holds the last observation of every
 /// episode that just ended; `info["episode_done"]` marks them, with their outcome in `info["success"]`,
 /// `info["collision"]`, `info["episode_return"]`, `info["episode_cost"]`, `info["episode_length"]`).
+/// `governor=True` puts core's braking-distance governor behind the controller in every world;
+/// `privileged=True` adds the critics' ground truth to every step (`info["privileged"]`,
+/// `info["final_privileged"]`).
 #[pyclass(name = "VecEnv", module = "asyncshield_env")]
 struct PyVecEnv {
     batch: Batch,
@@ -33,16 +36,24 @@ struct PyVecEnv {
 #[pymethods]
 impl PyVecEnv {
     #[new]
-    #[pyo3(signature = (scenario, num_envs, threads = 1, a2c2 = false, overrides = Vec::new()))]
+    #[pyo3(signature = (scenario, num_envs, threads = 1, a2c2 = false, overrides = Vec::new(), governor = false, privileged = false))]
+    #[allow(clippy::too_many_arguments)]
     fn new(
         scenario: &str,
         num_envs: usize,
         threads: usize,
         a2c2: bool,
         overrides: Vec<String>,
+        governor: bool,
+        privileged: bool,
     ) -> PyResult<Self> {
+        let options = BatchOptions {
+            a2c2,
+            governor,
+            privileged,
+        };
         Ok(Self {
-            batch: Batch::with_overrides(scenario, &overrides, num_envs, threads, a2c2)?,
+            batch: Batch::with_overrides(scenario, &overrides, num_envs, threads, options)?,
         })
     }
 
@@ -102,7 +113,8 @@ impl PyVecEnv {
         self.batch.metadata()
     }
 
-    /// Length of the privileged critic state (`info["privileged"]`, `info["final_privileged"]`).
+    /// Length of the privileged critic state (`privileged()`; `info["privileged"]` and
+    /// `info["final_privileged"]` with `privileged=True`).
     #[getter]
     fn privileged_dim(&self) -> usize {
         crate::batch::PRIVILEGED_DIM
@@ -143,14 +155,16 @@ impl PyVecEnv {
             to_2d(py, out.sim.final_obs, crate::batch::OBS_DIM)?,
         )?;
         info.set_item("clearance_m", out.sim.clearance_m.into_pyarray(py))?;
-        info.set_item(
-            "privileged",
-            to_2d(py, out.sim.privileged, crate::batch::PRIVILEGED_DIM)?,
-        )?;
-        info.set_item(
-            "final_privileged",
-            to_2d(py, out.sim.final_privileged, crate::batch::PRIVILEGED_DIM)?,
-        )?;
+        if !out.sim.privileged.is_empty() {
+            info.set_item(
+                "privileged",
+                to_2d(py, out.sim.privileged, crate::batch::PRIVILEGED_DIM)?,
+            )?;
+            info.set_item(
+                "final_privileged",
+                to_2d(py, out.sim.final_privileged, crate::batch::PRIVILEGED_DIM)?,
+            )?;
+        }
         info.set_item("episode_done", out.episode_done.into_pyarray(py))?;
         info.set_item("success", out.success.into_pyarray(py))?;
         info.set_item("collision", out.collision.into_pyarray(py))?;

@@ -14,6 +14,7 @@
 //! the PyO3 wrapper of the trainer.
 
 use asyncshield_core::follower::Anchoring;
+use asyncshield_core::governor::GovernorConfig;
 use asyncshield_core::intent::Lookahead;
 use asyncshield_core::math::Point;
 use asyncshield_core::metrics::{FlowSource, Outcome, cost, reward};
@@ -123,6 +124,8 @@ pub struct Env {
     episode_return: f64,
     episode_cost: f64,
     a2c2: Option<A2c2State>,
+    /// Core's braking-distance governor on every command (the daemon's default), sized to the chassis.
+    governor: Option<GovernorConfig>,
 }
 
 impl Env {
@@ -150,6 +153,7 @@ impl Env {
             episode_return: 0.0,
             episode_cost: 0.0,
             a2c2: None,
+            governor: None,
         };
         env.observe();
         Ok(env)
@@ -162,6 +166,7 @@ impl Env {
     /// previous episode.
     pub fn reset(&mut self, seed: u64) -> Result<Observation, EpisodeError> {
         self.episode.reset(seed)?;
+        self.episode.set_governor(self.governor);
         self.observer.reset();
         self.episode_return = 0.0;
         self.episode_cost = 0.0;
@@ -239,6 +244,17 @@ impl Env {
             clearance_m,
             outcome,
         }
+    }
+
+    /// Puts core's braking-distance governor behind the controller from now on, as the daemon and the
+    /// harness's *AsyncShield + governor* run it (sized to this chassis' footprint), so a policy can be trained
+    /// in the loop it is deployed in.
+    pub fn enable_governor(&mut self) {
+        self.governor = Some(GovernorConfig {
+            footprint_radius_m: self.trained_radius_m,
+            ..GovernorConfig::default()
+        });
+        self.episode.set_governor(self.governor);
     }
 
     /// Also tracks what Naive would execute and runs the A2C2 demonstrator, for [`Self::a2c2`] (from the
@@ -414,9 +430,10 @@ pub struct VecStepBuffers {
     pub final_obs: Vec<f32>,
     /// LiDAR clearance `d_min` the cost used, m.
     pub clearance_m: Vec<f32>,
-    /// `n·PRIVILEGED_LEN` privileged critic states after the step (the next episode's first where one ended).
+    /// `n·PRIVILEGED_LEN` privileged critic states after the step (the next episode's first where one
+    /// ended); empty, and not computed, unless the buffers come from [`Self::with_privileged`].
     pub privileged: Vec<f32>,
-    /// `n·PRIVILEGED_LEN` privileged critic states of the state `final_obs` describes.
+    /// `n·PRIVILEGED_LEN` privileged critic states of the state `final_obs` describes (empty likewise).
     pub final_privileged: Vec<f32>,
 }
 
@@ -431,8 +448,17 @@ impl VecStepBuffers {
             truncated: vec![false; n],
             final_obs: vec![0.0; n * OBS_LEN],
             clearance_m: vec![0.0; n],
+            privileged: Vec::new(),
+            final_privileged: Vec::new(),
+        }
+    }
+
+    /// [`Self::zeroed`] with room for the privileged critic states, so [`VecEnv::step`] fills them.
+    pub fn with_privileged(n: usize) -> Self {
+        Self {
             privileged: vec![0.0; n * PRIVILEGED_LEN],
             final_privileged: vec![0.0; n * PRIVILEGED_LEN],
+            ..Self::zeroed(n)
         }
     }
 }
@@ -499,6 +525,11 @@ impl VecEnv {
             vec_env.episode_counters[i] = counter;
         }
         Ok(vec_env)
+    }
+
+    /// Turns on the braking-distance governor in every world ([`Env::enable_governor`]).
+    pub fn enable_governor(&mut self) {
+        self.envs.iter_mut().for_each(Env::enable_governor);
     }
 
     /// Turns on the A2C2 side channel of every world ([`Self::a2c2`]).
@@ -573,7 +604,8 @@ impl VecEnv {
 
     /// Steps every world with its action (`n·2` floats: `dx, dy` in metres) into `out`. Where an episode
     /// ends, its last observation goes to `out.final_obs` and `out.obs` already holds the first observation of
-    /// the world's next episode (same-step autoreset); elsewhere `final_obs` equals `obs`.
+    /// the world's next episode (same-step autoreset); elsewhere `final_obs` equals `obs`. The privileged
+    /// states follow the same rule when `out` has room for them.
     ///
     /// # Panics
     /// When a buffer length does not match `n` (`n·OBSERVATION_LEN` for observations, `n·2` for actions).
@@ -607,6 +639,13 @@ impl VecEnv {
             .all(|&l| l == n),
             "per-world outputs must hold n values"
         );
+        let with_privileged = !privileged.is_empty();
+        assert!(
+            !with_privileged
+                || (privileged.len() == n * PRIVILEGED_LEN
+                    && final_privileged.len() == n * PRIVILEGED_LEN),
+            "privileged states must hold n·PRIVILEGED_LEN floats (or none)"
+        );
         for i in 0..n {
             let out = self.envs[i].step([actions[2 * i], actions[2 * i + 1]]);
             reward[i] = out.reward as f32;
@@ -616,18 +655,18 @@ impl VecEnv {
             clearance_m[i] = out.clearance_m as f32;
             final_obs[i * OBS_LEN..(i + 1) * OBS_LEN].copy_from_slice(&out.obs);
             let p = i * PRIVILEGED_LEN..(i + 1) * PRIVILEGED_LEN;
-            final_privileged[p.clone()].copy_from_slice(&self.envs[i].privileged());
+            if with_privileged {
+                final_privileged[p.clone()].copy_from_slice(&self.envs[i].privileged());
+            }
             self.outcomes[i] = out.outcome;
             let next = if out.outcome.is_some() {
-                let next = self.reset_world(i);
-                privileged[p].copy_from_slice(&self.envs[i].privileged());
-                next
+                self.reset_world(i)
             } else {
-                privileged[p].copy_from_slice(
-                    &final_privileged[i * PRIVILEGED_LEN..(i + 1) * PRIVILEGED_LEN],
-                );
                 out.obs
             };
+            if with_privileged {
+                privileged[p].copy_from_slice(&self.envs[i].privileged());
+            }
             obs[i * OBS_LEN..(i + 1) * OBS_LEN].copy_from_slice(&next);
         }
     }
@@ -792,6 +831,32 @@ mod tests {
             checked >= 10 && hits * 10 >= checked * 9,
             "{hits} of {checked} moves predicted"
         );
+    }
+
+    #[test]
+    fn the_governor_stays_on_across_resets_and_brakes_a_blind_drive() {
+        // Full speed straight ahead, blind: the governor (braking distance against the scan) crashes less.
+        let collisions = |governed: bool| {
+            let mut env = Env::new(&scenario(), 0).unwrap();
+            if governed {
+                env.enable_governor();
+            }
+            let mut crashed = 0;
+            for seed in 0..12 {
+                env.reset(seed).unwrap();
+                for _ in 0..300 {
+                    let out = env.step([1.0, 0.0]);
+                    if let Some(outcome) = out.outcome {
+                        crashed += usize::from(outcome.collision);
+                        break;
+                    }
+                }
+            }
+            crashed
+        };
+        let (blind, governed) = (collisions(false), collisions(true));
+        assert!(blind >= 6, "the blind drive crashes in {blind} of 12");
+        assert!(governed * 2 <= blind, "governed {governed} against {blind}");
     }
 
     #[test]
