@@ -665,7 +665,12 @@ impl VecEnv {
                 out.obs
             };
             if with_privileged {
-                privileged[p].copy_from_slice(&self.envs[i].privileged());
+                // The same state unless the world moved on to its next episode.
+                if out.outcome.is_some() {
+                    privileged[p].copy_from_slice(&self.envs[i].privileged());
+                } else {
+                    privileged[p.clone()].copy_from_slice(&final_privileged[p]);
+                }
             }
             obs[i * OBS_LEN..(i + 1) * OBS_LEN].copy_from_slice(&next);
         }
