@@ -29,7 +29,7 @@ def main(argv: list[str] | None = None) -> None:
                     critic_opt.init(params.cost_critic))
     rng = np.random.default_rng(0)
     f = lambda *shape: jnp.asarray(rng.normal(size=shape).astype(np.float32))  # noqa: E731
-    batch = Batch(f(n, obs_dim), f(n, 2), f(n), f(n), f(n), f(n), f(n, obs_dim))
+    batch = Batch(f(n, obs_dim), f(n, 2), f(n), f(n), f(n), f(n))
     update_pass = make_update_pass(cfg, actor_opt, critic_opt)
     old_mean, old_log_std = f(n, 2), params.actor["log_std"]
     key = jax.random.PRNGKey(1)

@@ -41,7 +41,7 @@ class Batch(NamedTuple):
     adv: jax.Array  # combined policy advantage, [B]
     target_r: jax.Array  # reward-critic GAE return, [B]
     target_c: jax.Array  # cost-critic GAE return, [B]
-    critic_in: jax.Array  # the critics' input: obs_n, with the normalised privileged state when enabled
+    critic_in: jax.Array | None = None  # the critics' input with a privileged critic (obs_n + privileged state)
 
 
 def make_optimizers(cfg: TrainConfig):
@@ -166,8 +166,9 @@ def make_update_pass(cfg: TrainConfig, actor_opt, critic_opt):
         params, opt = carry
         mb = jax.tree_util.tree_map(lambda x: x[idx], batch)
         la, ga = jax.value_and_grad(actor_loss)(params.actor, mb)
-        lr, gr = jax.value_and_grad(critic_loss)(params.reward_critic, mb.critic_in, mb.target_r)
-        lc, gc = jax.value_and_grad(critic_loss)(params.cost_critic, mb.critic_in, mb.target_c)
+        critic_in = mb.obs_n if mb.critic_in is None else mb.critic_in
+        lr, gr = jax.value_and_grad(critic_loss)(params.reward_critic, critic_in, mb.target_r)
+        lc, gc = jax.value_and_grad(critic_loss)(params.cost_critic, critic_in, mb.target_c)
         ua, oa = actor_opt.update(ga, opt.actor, params.actor)
         ur, orc = critic_opt.update(gr, opt.reward_critic, params.reward_critic)
         uc, occ = critic_opt.update(gc, opt.cost_critic, params.cost_critic)

@@ -211,7 +211,7 @@ class Trainer:
         adv_c, ret_c = gae(buf["c"], buf["v_c"], next_v_c, buf["term"], buf["done"], g, lam)
         self.env_steps += T * N
         flat = lambda x: x.reshape(T * N, *x.shape[2:])  # noqa: E731
-        critic = flat(buf_critic) if self.privileged else flat(buf_obs)
+        critic = flat(buf_critic) if self.privileged else None  # None: the critics read obs_n
         return (flat(buf_obs), flat(buf_u), flat(buf["logp"]), flat(adv_r), flat(adv_c), flat(ret_r), flat(ret_c),
                 critic)
 
@@ -251,7 +251,8 @@ class Trainer:
         adv = policy_advantage(adv_r, adv_c, penalty)
         actor_lr = cfg.ppo.actor_lr * max(0.0, 1.0 - self.budget_used())
         self.opt = set_actor_lr(self.opt, actor_lr)
-        batch = Batch(*(jax.numpy.asarray(x) for x in (obs_n, u, logp, adv, ret_r, ret_c, critic_in)))
+        arrays = (obs_n, u, logp, adv, ret_r, ret_c, critic_in)
+        batch = Batch(*(None if x is None else jax.numpy.asarray(x) for x in arrays))
         self.key, sub = jax.random.split(self.key)
         self.params, self.opt, stats = update(cfg, self.update_pass, self.params, self.opt, batch, sub)
         t2 = time.perf_counter()

@@ -16,7 +16,7 @@
 use asyncshield_core::follower::Anchoring;
 use asyncshield_core::governor::GovernorConfig;
 use asyncshield_core::intent::Lookahead;
-use asyncshield_core::math::Point;
+use asyncshield_core::math::{Point, Vector};
 use asyncshield_core::metrics::{FlowSource, Outcome, cost, reward};
 use asyncshield_core::observation::{LIDAR_BINS, LidarBins, OBS_LEN, Observation};
 use asyncshield_core::policy::Subgoal;
@@ -318,20 +318,13 @@ impl Env {
                 continue;
             };
             let at = pose.inverse_transform_point(&Point::from(o.pose().translation.vector));
-            let (vx, vy) = o.walk().map_or((0.0, 0.0), |w| {
-                let v = nalgebra::Vector2::new(
-                    w.speed_mps * w.heading_rad.cos(),
-                    w.speed_mps * w.heading_rad.sin(),
-                );
-                let v = pose.rotation.inverse() * v;
-                (v.x, v.y)
-            });
+            let v = pose.rotation.inverse() * o.walk().map_or(Vector::zeros(), |w| w.velocity());
             let values = [
                 1.0,
                 at.x,
                 at.y,
-                vx,
-                vy,
+                v.x,
+                v.y,
                 distance_m.min(PRIVILEGED_FAR_M),
                 o.bounding_radius_m(),
                 f64::from(u8::from(o.is_dynamic())),

@@ -516,9 +516,8 @@ impl Episode {
         let h = dt_s / f64::from(substeps);
         let mut collided = false;
         for _ in 0..substeps {
-            let robot_before = Point::from(self.robot.robot.ground_truth().translation.vector);
-            // The contact is a metric: training (metrics off) skips the copy its velocities need.
-            if self.track_metrics {
+            // The contact is a metric: training (metrics off) skips what its velocities need.
+            let robot_before = self.track_metrics.then(|| {
                 self.obstacle_centres.clear();
                 self.obstacle_centres.extend(
                     self.world
@@ -526,15 +525,16 @@ impl Episode {
                         .iter()
                         .map(|o| Point::from(o.pose().translation.vector)),
                 );
-            }
+                Point::from(self.robot.robot.ground_truth().translation.vector)
+            });
             // The controller's commands are finite and of this chassis; a refusal would execute a stop.
             let _ = self.robot.robot.apply(&command, h);
             let truth = self.robot.robot.ground_truth();
             let centre = Point::from(truth.translation.vector);
             self.world.step(h, Some(centre));
             if let Some(touch) = self.world.touch(&self.robot.footprint, &truth) {
-                if self.track_metrics {
-                    self.contact = Some(self.contact_of(touch, (centre - robot_before) / h, h));
+                if let Some(before) = robot_before {
+                    self.contact = Some(self.contact_of(touch, (centre - before) / h, h));
                 }
                 collided = true;
                 break;

@@ -278,6 +278,13 @@ pub struct RandomWalk {
     pub segment_left_s: f64,
 }
 
+impl RandomWalk {
+    /// Velocity along the heading, world frame, m/s.
+    pub fn velocity(&self) -> Vector {
+        self.speed_mps * Vector::new(self.heading_rad.cos(), self.heading_rad.sin())
+    }
+}
+
 /// One obstacle: a shape at a pose, static or random-walking.
 #[derive(Debug, Clone)]
 pub struct Obstacle {
@@ -696,67 +703,85 @@ impl World {
 
     /// Whether the footprint at `base` touches a wall or any obstacle.
     pub fn footprint_collides(&self, footprint: &Footprint, base: &Pose) -> bool {
-        self.touch(footprint, base).is_some()
+        self.first_hit(footprint, base).is_some()
     }
 
     /// What the footprint at `base` touches first (walls, then obstacles in order), with the contact
     /// normal; `None` when it is clear.
     pub fn touch(&self, footprint: &Footprint, base: &Pose) -> Option<Touch> {
+        let touch = match self.first_hit(footprint, base)? {
+            Hit::Wall(p) => {
+                let (size, radius_m) = (self.bounds.size_m, footprint.wall_reach(base).1);
+                let normal = if p.x < radius_m {
+                    Vector::new(-1.0, 0.0)
+                } else if p.x > size - radius_m {
+                    Vector::new(1.0, 0.0)
+                } else if p.y < radius_m {
+                    Vector::new(0.0, -1.0)
+                } else {
+                    Vector::new(0.0, 1.0)
+                };
+                Touch {
+                    obstacle: None,
+                    normal,
+                }
+            }
+            Hit::Part { obstacle, part } => {
+                let (fp_pose, fp_shape) = footprint.parry(base);
+                let placed = &self.obstacles[obstacle];
+                // Deep overlaps can leave parry without a normal; the centre line stands in for it then.
+                let normal = query::contact(
+                    &fp_pose,
+                    fp_shape.as_ref(),
+                    &placed.parry_pose(part),
+                    placed.shape.parry_parts()[part].1.as_ref(),
+                    0.0,
+                )
+                .ok()
+                .flatten()
+                .map(|c| Vector::new(f64::from(c.normal1.x), f64::from(c.normal1.y)))
+                .filter(|n| n.norm() > 0.5)
+                .unwrap_or_else(|| {
+                    let d = placed.pose().translation.vector - base.translation.vector;
+                    d.try_normalize(1e-9).unwrap_or(Vector::new(1.0, 0.0))
+                });
+                Touch {
+                    obstacle: Some(obstacle),
+                    normal,
+                }
+            }
+        };
+        Some(touch)
+    }
+
+    /// The first wall point or obstacle part the footprint at `base` touches (no normal: the planners and
+    /// the VLA emulator ask only whether, many times per tick).
+    fn first_hit(&self, footprint: &Footprint, base: &Pose) -> Option<Hit> {
         let (points, radius_m) = footprint.wall_reach(base);
         if let Some(p) = points.iter().find(|p| !self.bounds.contains(p, radius_m)) {
-            let size = self.bounds.size_m;
-            let normal = if p.x < radius_m {
-                Vector::new(-1.0, 0.0)
-            } else if p.x > size - radius_m {
-                Vector::new(1.0, 0.0)
-            } else if p.y < radius_m {
-                Vector::new(0.0, -1.0)
-            } else {
-                Vector::new(0.0, 1.0)
-            };
-            return Some(Touch {
-                obstacle: None,
-                normal,
-            });
+            return Some(Hit::Wall(*p));
         }
         let bound = footprint.bound(base);
         let (fp_pose, fp_shape) = footprint.parry(base);
         self.obstacles
             .iter()
             .enumerate()
+            .filter(|(_, obstacle)| obstacle.bound().overlaps(&bound))
             .find_map(|(index, obstacle)| {
-                if !obstacle.bound().overlaps(&bound) {
-                    return None;
-                }
-                obstacle.placed.iter().enumerate().find_map(|(i, part)| {
-                    let (part_pose, part_shape) =
-                        (obstacle.parry_pose(i), &obstacle.shape.parry_parts()[i].1);
-                    if !part.bound().overlaps(&bound)
-                        || !parry_intersects(&fp_pose, fp_shape, &part_pose, part_shape)
-                    {
-                        return None;
-                    }
-                    // Deep overlaps can leave parry without a normal; the centre line stands in for it then.
-                    let normal = query::contact(
-                        &fp_pose,
-                        fp_shape.as_ref(),
-                        &part_pose,
-                        part_shape.as_ref(),
-                        0.0,
-                    )
-                    .ok()
-                    .flatten()
-                    .map(|c| Vector::new(f64::from(c.normal1.x), f64::from(c.normal1.y)))
-                    .filter(|n| n.norm() > 0.5)
-                    .unwrap_or_else(|| {
-                        let d = obstacle.pose().translation.vector - base.translation.vector;
-                        d.try_normalize(1e-9).unwrap_or(Vector::new(1.0, 0.0))
-                    });
-                    Some(Touch {
-                        obstacle: Some(index),
-                        normal,
+                (0..obstacle.placed.len())
+                    .find(|&i| {
+                        obstacle.placed[i].bound().overlaps(&bound)
+                            && parry_intersects(
+                                &fp_pose,
+                                fp_shape,
+                                &obstacle.parry_pose(i),
+                                &obstacle.shape.parry_parts()[i].1,
+                            )
                     })
-                })
+                    .map(|part| Hit::Part {
+                        obstacle: index,
+                        part,
+                    })
             })
     }
 
@@ -793,6 +818,14 @@ impl World {
         }
         best
     }
+}
+
+/// Where a footprint first meets the world ([`World::first_hit`]).
+enum Hit {
+    /// A footprint point past a wall.
+    Wall(Point),
+    /// Part `part` of obstacle `obstacle`.
+    Part { obstacle: usize, part: usize },
 }
 
 /// A footprint's contact with the world ([`World::touch`]).
