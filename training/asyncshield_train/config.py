@@ -68,6 +68,7 @@ class PpoConfig:
     critic_lr: float = 3e-4
     max_grad_norm: float = 40.0
     entropy_coef: float = 0.0
+    min_std: float = 0.0
     obs_clip: float = 5.0
 
 
@@ -167,4 +168,7 @@ def load_config(path: Path | None, overrides: list[str] = ()) -> TrainConfig:
         for part in parts[:-1]:
             node = node.setdefault(part, {})
         node[parts[-1]] = value
-    return _build(TrainConfig, table, "")
+    cfg = _build(TrainConfig, table, "")
+    if not cfg.ppo.min_std >= 0.0:
+        raise ConfigError(f"'ppo.min_std' must be >= 0 (0: no floor), got {cfg.ppo.min_std!r}")
+    return cfg

@@ -10,6 +10,7 @@ regresses onto its GAE return; time-outs bootstrap from V(final obs), terminatio
 
 from __future__ import annotations
 
+import math
 from functools import partial
 from typing import NamedTuple
 
@@ -150,6 +151,9 @@ def make_update_pass(cfg: TrainConfig, actor_opt, critic_opt):
     clip_ratio = cfg.ppo.clip_ratio
     entropy_coef = cfg.ppo.entropy_coef
     mb_size = cfg.ppo.minibatch_size
+    # A floor under the learned std: the KL early stop bounds a mean step by ~0.2 std, so a collapsed std
+    # freezes the mean (models/asyncshield.md, "a floor under the std").
+    min_log_std = math.log(cfg.ppo.min_std) if cfg.ppo.min_std > 0 else None
 
     def actor_loss(actor, mb: Batch):
         mean = actor_mean(actor, mb.obs_n, activation, mirror_symmetric)
@@ -172,8 +176,11 @@ def make_update_pass(cfg: TrainConfig, actor_opt, critic_opt):
         ua, oa = actor_opt.update(ga, opt.actor, params.actor)
         ur, orc = critic_opt.update(gr, opt.reward_critic, params.reward_critic)
         uc, occ = critic_opt.update(gc, opt.cost_critic, params.cost_critic)
+        actor = optax.apply_updates(params.actor, ua)
+        if min_log_std is not None:
+            actor = {**actor, "log_std": jnp.maximum(actor["log_std"], min_log_std)}
         params = Params(
-            optax.apply_updates(params.actor, ua),
+            actor,
             optax.apply_updates(params.reward_critic, ur),
             optax.apply_updates(params.cost_critic, uc),
         )

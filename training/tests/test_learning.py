@@ -45,6 +45,7 @@ def trained(tmp_path: Path, seed: int) -> tuple[Trainer, float, float]:
             # two values at 0.86 / 1.00 / 1.00 / 0.94.
             "model.mirror_symmetric=false",
             "ppo.gamma=0.99",
+            "ppo.min_std=0.0",  # measured as above, before the recipe's std floor
             "run.total_steps=1000000",
             "run.steps_per_epoch=4096",
             "run.max_wall_s=0.0",

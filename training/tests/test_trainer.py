@@ -93,6 +93,18 @@ def test_two_updates_change_every_network_and_lambda(tmp_path):
     assert len(rows) == 3 and rows[0].startswith("epoch,env_steps")
 
 
+def test_a_std_floor_holds_the_policy_noise(tmp_path):
+    free = tiny_trainer(tmp_path / "free", "ppo.min_std=0.0")
+    free.run(progress=False)
+    free_std = np.exp(np.asarray(free.params.actor["log_std"]))
+    floored = tiny_trainer(tmp_path / "floor", "ppo.min_std=0.3")  # above the initial std (0.18)
+    floored.run(progress=False)
+    np.testing.assert_allclose(np.exp(np.asarray(floored.params.actor["log_std"])), 0.3, rtol=1e-6)
+    assert np.all(np.abs(free_std - 0.3) > 0.05)  # without it the std stays near its start
+    with pytest.raises(ConfigError, match="ppo.min_std"):
+        load_config(CONFIG, ["ppo.min_std=-0.1"])
+
+
 def test_without_safety_lambda_stays_zero(tmp_path):
     trainer = tiny_trainer(tmp_path, "lagrange.enabled=false", "lagrange.cost_limit=0.0")
     trainer.run(progress=False)
