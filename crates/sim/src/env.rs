@@ -124,8 +124,6 @@ pub struct Env {
     episode_return: f64,
     episode_cost: f64,
     a2c2: Option<A2c2State>,
-    /// Core's braking-distance governor on every command (the daemon's default), sized to the chassis.
-    governor: Option<GovernorConfig>,
 }
 
 impl Env {
@@ -153,7 +151,6 @@ impl Env {
             episode_return: 0.0,
             episode_cost: 0.0,
             a2c2: None,
-            governor: None,
         };
         env.observe();
         Ok(env)
@@ -166,7 +163,6 @@ impl Env {
     /// previous episode.
     pub fn reset(&mut self, seed: u64) -> Result<Observation, EpisodeError> {
         self.episode.reset(seed)?;
-        self.episode.set_governor(self.governor);
         self.observer.reset();
         self.episode_return = 0.0;
         self.episode_cost = 0.0;
@@ -250,11 +246,10 @@ impl Env {
     /// harness's *AsyncShield + governor* run it (sized to this chassis' footprint), so a policy can be trained
     /// in the loop it is deployed in.
     pub fn enable_governor(&mut self) {
-        self.governor = Some(GovernorConfig {
+        self.episode.set_governor(Some(GovernorConfig {
             footprint_radius_m: self.trained_radius_m,
             ..GovernorConfig::default()
-        });
-        self.episode.set_governor(self.governor);
+        }));
     }
 
     /// Also tracks what Naive would execute and runs the A2C2 demonstrator, for [`Self::a2c2`] (from the

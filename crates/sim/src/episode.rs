@@ -299,13 +299,15 @@ impl Episode {
         Ok(episode)
     }
 
-    /// Starts episode `seed` of the same scenario, reusing the buffers.
+    /// Starts episode `seed` of the same scenario, reusing the buffers; the settings (metrics, governor) stay.
     ///
     /// # Errors
     /// [`EpisodeError`] when no world can be generated for `seed`.
     pub fn reset(&mut self, seed: u64) -> Result<(), EpisodeError> {
         self.world = World::generate(&self.scenario.world, seed)?;
+        let governor = self.robot.drive.governor().copied();
         self.robot = RobotSetup::new(&self.scenario, &self.world, seed);
+        self.robot.drive.set_governor(governor);
         self.lidar = Lidar::new(self.scenario.lidar.clone(), seed)?;
         self.vla.reset(
             &self.world,
@@ -333,8 +335,8 @@ impl Episode {
         self.track_metrics = on;
     }
 
-    /// Applies `governor` to every command from now on (after the shared controller, on the current scan's
-    /// hit points); `None` turns it off.
+    /// Applies `governor` to every command from now on, across [`Self::reset`] too (after the shared
+    /// controller, on the current scan's hit points); `None` turns it off.
     pub fn set_governor(&mut self, governor: Option<GovernorConfig>) {
         self.robot.drive.set_governor(governor);
     }
