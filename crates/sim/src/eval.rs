@@ -165,19 +165,31 @@ pub enum Progress {
 }
 
 /// The methods that run on `scenario`: all requested ones, except on the paper's Table III embodiments,
-/// where only AsyncShield runs (Table III evaluates the transferred policy alone).
+/// where AsyncShield runs with [`EMBODIMENT_CONTEXT`] only.
 pub fn methods_for(config: &EvalConfig, scenario: &Scenario) -> Vec<MethodId> {
     if crate::paper::is_cross_embodiment(&scenario.name) {
         config
             .methods
             .iter()
             .copied()
-            .filter(|m| *m == MethodId::AsyncShield)
+            .filter(|m| *m == MethodId::AsyncShield || EMBODIMENT_CONTEXT.contains(m))
             .collect()
     } else {
         config.methods.clone()
     }
 }
+
+/// What runs beside the transferred policy on a Table III embodiment, so that its SR can be read: whether
+/// the worlds are solvable for that body (the oracle), what the policy adds to its own base (re-projection +
+/// pure pursuit, a correction of zero), what a planner that knows the body's kinematics reaches (DWA), and
+/// what the daemon deploys (the policy behind the governor). Table III itself reports AsyncShield alone, as
+/// the paper does; these go to the paired comparison and `solvability.md`.
+pub const EMBODIMENT_CONTEXT: [MethodId; 4] = [
+    MethodId::Oracle,
+    MethodId::Reprojection,
+    MethodId::NoRlAdapter,
+    MethodId::AsyncShieldGovernor,
+];
 
 /// Runs every method of `config` on every scenario.
 ///
@@ -431,5 +443,33 @@ mod tests {
         ];
         // Seed 10: 4–0; 11: 2–2 (S, C); 12: 1–3; 13: 2–2; 14: 0–4 with two kinds of failure.
         assert_eq!(challenging_seeds(&scenario, &methods, 4), [11, 13, 12, 14]);
+    }
+
+    #[test]
+    fn embodiments_run_the_policy_with_its_context_and_profiles_run_everything() {
+        let config = EvalConfig {
+            scenarios: Vec::new(),
+            overrides: Vec::new(),
+            methods: MethodId::ALL.to_vec(),
+            episodes: None,
+            seed: None,
+            validation: false,
+            models: Models::default(),
+            threads: None,
+        };
+        // In request order (here: table order), whatever the order of EMBODIMENT_CONTEXT.
+        let racecar = Scenario::load("paper-eval-racecar-a").unwrap();
+        assert_eq!(
+            methods_for(&config, &racecar),
+            [
+                MethodId::AsyncShield,
+                MethodId::NoRlAdapter,
+                MethodId::AsyncShieldGovernor,
+                MethodId::Reprojection,
+                MethodId::Oracle,
+            ]
+        );
+        let mixed = Scenario::load("paper-eval-mixed").unwrap();
+        assert_eq!(methods_for(&config, &mixed), MethodId::ALL);
     }
 }

@@ -7,12 +7,12 @@
 //! - **Table II** (ablations): AsyncShield (Full), w/o temporal alignment, w/o RL adapter, w/o safety.
 //! - **Table III** (cross-embodiment): AsyncShield on the Doggo / Racecar scenarios, with the Collision
 //!   Radius Inflation in force (robot radius − the model's trained radius).
-//! - **Paired with AsyncShield** (beyond the paper): on each Table I/II scenario, AsyncShield (Full) against
-//!   every other method seed by seed — the seeds only one of the two solved, and the exact McNemar p-value
-//!   ([`crate::paired`]).
+//! - **Paired with AsyncShield** (beyond the paper): on each scenario, AsyncShield (Full) against every other
+//!   method seed by seed — the seeds only one of the two solved, and the exact McNemar p-value
+//!   ([`crate::paired`]). On Table III's embodiments the others are [`crate::eval::EMBODIMENT_CONTEXT`].
 //! - **Reference methods and solvability** (beyond the paper): the oracle (the ceiling) and the blind fresh
 //!   follower (the VLA alone) beside every method, each method's SR over all seeds and over the seeds the
-//!   oracle solved, its RER, and what its collisions touched ([`CollisionAnatomy`]).
+//!   oracle solved, its RER, and what its collisions touched ([`CollisionAnatomy`]), on every scenario.
 //!
 //! Scenarios named in the paper's Table III go to Table III; every other scenario is a column group of
 //! Tables I and II. Under each of our rows is the paper's, where the paper has one ([`crate::paper`]).
@@ -185,9 +185,10 @@ pub struct Report {
     pub table_ii: Vec<TableColumn>,
     /// Table III rows (one column per embodiment scenario).
     pub table_iii: Vec<TableColumn>,
-    /// AsyncShield against the others, seed by seed, on the scenarios of Tables I and II.
+    /// AsyncShield against the others, seed by seed, on every scenario (on Table III's embodiments against
+    /// [`crate::eval::EMBODIMENT_CONTEXT`]).
     pub paired: Vec<PairedColumn>,
-    /// Every method's SR over all seeds and over the oracle-solved ones, on the scenarios of Tables I and II.
+    /// Every method's SR over all seeds and over the oracle-solved ones, on every scenario.
     pub solvability: Vec<SolvabilityColumn>,
     /// `asyncshield.trained_radius_m` of the AsyncShield model, m.
     pub trained_radius_m: Option<f64>,
@@ -451,14 +452,16 @@ impl Report {
                 .map(|s| column(s, &[MethodId::AsyncShield], Table::CrossEmbodiment, t))
                 .filter(has_rows)
                 .collect(),
-            paired: profiles
+            paired: evaluation
+                .scenarios
                 .iter()
-                .map(|s| paired_column(s))
+                .map(paired_column)
                 .filter(|c| !c.rows.is_empty())
                 .collect(),
-            solvability: profiles
+            solvability: evaluation
+                .scenarios
                 .iter()
-                .map(|s| solvability_column(s))
+                .map(solvability_column)
                 .filter(|c| !c.rows.is_empty())
                 .collect(),
             trained_radius_m: t,
@@ -751,6 +754,15 @@ mod tests {
             "{md}"
         );
         assert!(md.contains("| Naive | 0 | 0 | 0 | 0 | 0 | — | — |"), "{md}");
+        // SR 2/3, 1 collision in 3, no oracle, RER 50/420 steps, J_c (0 + 0 + 0) / 3.
+        assert!(
+            md.contains("`paper-eval-mixed`: the oracle did not run.\n\n| Method | SR % |"),
+            "{md}"
+        );
+        assert!(
+            md.contains("| RTC-style stitching | 66.7 | 33.3 | — | 11.90 | 0 |"),
+            "{md}"
+        );
         assert_eq!(median(vec![3.0, 1.0, 2.0, 10.0]), Some(2.5));
         assert_eq!(median(Vec::new()), None);
     }

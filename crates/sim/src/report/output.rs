@@ -165,61 +165,35 @@ impl Report {
             md += "Nothing ran.\n";
             return md;
         }
+        // One table per scenario: Table III's embodiments run fewer methods than Tables I and II.
         for c in &self.solvability {
-            match c.oracle_solved {
-                Some((solved, ran)) => {
-                    let _ = writeln!(
-                        md,
-                        "- `{}`: the oracle solves {solved}/{ran} seeds",
-                        c.scenario
-                    );
-                }
-                None => {
-                    let _ = writeln!(md, "- `{}`: the oracle did not run", c.scenario);
-                }
-            }
-        }
-        md += "\n| Method |";
-        for c in &self.solvability {
+            let oracle = c
+                .oracle_solved
+                .map_or("the oracle did not run".into(), |(solved, ran)| {
+                    format!("the oracle solves {solved}/{ran} seeds")
+                });
             let _ = write!(
                 md,
-                " {0} SR % | {0} collisions % | {0} SR on solvable % | {0} RER % | {0} J_c |",
+                "`{}`: {oracle}.\n\n| Method | SR % | collisions % | SR on solvable % | RER % | J_c |\n\
+                 |---|---|---|---|---|---|\n",
                 c.scenario
             );
-        }
-        md += "\n|---|";
-        md += &"---|---|---|---|---|".repeat(self.solvability.len());
-        md.push('\n');
-        let mut methods: Vec<(MethodId, &str)> = Vec::new();
-        for row in self.solvability.iter().flat_map(|c| &c.rows) {
-            if !methods.iter().any(|(m, _)| *m == row.method) {
-                methods.push((row.method, row.label));
-            }
-        }
-        for &(method, label) in &methods {
-            let _ = write!(md, "| {label} |");
-            for c in &self.solvability {
-                match c.rows.iter().find(|r| r.method == method) {
-                    Some(r) => {
-                        let solvable =
-                            r.solvable_sr_pct.map_or("—".into(), |v| format!("{v:.1}"));
-                        let _ = write!(
-                            md,
-                            " {:.1} | {:.1} | {solvable} | {:.2} | {:.0} |",
-                            r.sr_pct, r.collision_pct, r.rer_pct, r.mean_episode_cost
-                        );
-                    }
-                    None => md += " — | — | — | — | — |",
-                }
+            for r in &c.rows {
+                let solvable = r.solvable_sr_pct.map_or("—".into(), |v| format!("{v:.1}"));
+                let _ = writeln!(
+                    md,
+                    "| {} | {:.1} | {:.1} | {solvable} | {:.2} | {:.0} |",
+                    r.label, r.sr_pct, r.collision_pct, r.rer_pct, r.mean_episode_cost
+                );
             }
             md.push('\n');
         }
-        md += &self.collision_anatomy_markdown(&methods);
+        md += &self.collision_anatomy_markdown();
         md
     }
 
     /// Per scenario: what each method's collisions touched, and how many it drove into.
-    fn collision_anatomy_markdown(&self, methods: &[(MethodId, &str)]) -> String {
+    fn collision_anatomy_markdown(&self) -> String {
         let mut md = format!(
             "\n### What the collisions touched\n\nAt each collision, ground truth: a wall, a static or a moving \
              obstacle, and the robot's own speed towards it along the contact normal. *Drove in*: the robot \
@@ -234,15 +208,13 @@ impl Report {
                  |---|---|---|---|---|---|---|---|\n",
                 c.scenario
             );
-            for (method, label) in methods {
-                let Some(r) = c.rows.iter().find(|r| r.method == *method) else {
-                    continue;
-                };
+            for r in &c.rows {
                 let a = &r.collisions;
                 let cell = |v: Option<f64>| v.map_or("—".into(), |v| format!("{v:.2}"));
                 let _ = writeln!(
                     md,
-                    "| {label} | {} | {} | {} | {} | {} | {} | {} |",
+                    "| {} | {} | {} | {} | {} | {} | {} | {} |",
+                    r.label,
                     a.collisions,
                     a.walls,
                     a.static_obstacles,
