@@ -754,7 +754,7 @@ mod tests {
             "{md}"
         );
         assert!(md.contains("| Naive | 0 | 0 | 0 | 0 | 0 | — | — |"), "{md}");
-        // SR 2/3, 1 collision in 3, no oracle, RER 50/420 steps, J_c (0 + 0 + 0) / 3.
+        // One table per scenario; RTC: SR 2/3, 1 collision in 3, no oracle, RER 50/420 steps, J_c 0.
         assert!(
             md.contains("`paper-eval-mixed`: the oracle did not run.\n\n| Method | SR % |"),
             "{md}"
